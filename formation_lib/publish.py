@@ -16,6 +16,25 @@ writes where users read results:
 :class:`DeferredSignals` holds SIGINT/SIGTERM while a publication switches, so that the switch
 can be rolled back cleanly instead of being torn by a ``KeyboardInterrupt`` between two renames.
 
+What committed files say about numbers (issue 17, item 2) is decided here too, in one place, for
+every writer of a committed output (the metrics JSON of ``make figures`` and ``make studies``,
+REPRODUCTION.md, the printed notebook lines, the round-off text on the figures):
+
+- :func:`round_off_threshold` / :func:`round_off_bound`: the level below which a quantity
+  computed by ``n_steps`` integration steps from numbers of size ``scale`` is round-off (the
+  definition is in :func:`round_off_threshold`); the *bound* is that threshold rounded up to two
+  significant digits, so its text does not move with the last bits of ``scale``.
+- :func:`committed_number`: a value below the bound is written as the bound, ``"< 3.2e-09"``
+  (never its digits, which are the CPU's rounding); any other float is rounded to
+  :data:`SIGNIFICANT_DIGITS` significant digits and no finer than the bound's decade (what the
+  conditioning supports, see that constant); exact zeros stay ``0.0`` (``-0.0`` becomes ``0.0``).
+  :func:`committed` applies it to a whole JSON payload, :func:`write_committed_json` writes one
+  (sorted keys, so the same values give the same bytes) with the library's
+  :func:`source_digest`, so a reader (and REPRODUCTION.md) can tell a file older than the code.
+
+Full precision stays where a user computes: result objects, metrics dicts and ``runs/`` folders
+of :func:`formation_lib.runner.run_notebook` are not rounded; only what is written here is.
+
 Only the standard library; Linux for the atomic exchange (``renameat2(RENAME_EXCHANGE)``,
 Linux >= 3.15, glibc >= 2.28 or the raw syscall), with a journalled two-rename fallback elsewhere.
 """
@@ -24,7 +43,9 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import hashlib
 import json
+import math
 import os
 import shutil
 import signal
@@ -40,12 +61,23 @@ __all__ = [
     "DeferredSignals",
     "Publication",
     "PublicationInterrupted",
+    "ROUND_OFF_OPS_PER_STEP",
+    "SIGNIFICANT_DIGITS",
     "atomic_write_bytes",
     "atomic_write_text",
+    "committed",
+    "committed_number",
+    "committed_outputs",
     "exchange",
+    "format_bound",
     "fsync_tree",
     "link_tree",
     "recover",
+    "round_off_bound",
+    "round_off_threshold",
+    "source_digest",
+    "write_committed_json",
+    "write_metrics_json",
 ]
 
 _RENAME_EXCHANGE = 2  # linux/fs.h
@@ -399,3 +431,244 @@ def recover(journal: str | os.PathLike) -> list[str]:
     journal.unlink()
     _fsync_dir(journal.parent)
     return restored
+
+
+# --- what committed files say about numbers ----------------------------------------------------
+
+ROUND_OFF_OPS_PER_STEP = 16.0
+"""Roundings per RK4 step charged to a quantity of the signal's scale (``round_off_threshold``)."""
+
+SIGNIFICANT_DIGITS = 6
+"""Significant digits of a committed float that is not round-off.
+
+Why 6: a simulated quantity carries an absolute error of about the run's round-off (measured:
+4e-13 m for the 60 s single-robot run, where :func:`round_off_threshold` allows 4.3e-10 m), so
+on numbers of order 1e-3..10 its 7th and later significant digits are the CPU's rounding (e.g. a
+maximum error 0.5011556293597215 m is written 0.501156). The last kept digit then lies at least
+3 decades above the noise, and a value changes its written form only when it falls within that
+noise of a rounding boundary (a chance of about 1e-7 per number at 1e-13 noise on 1e-6 quanta).
+Numbers at the LMI solver's tolerance (~1e-8 relative, ~1e-5 between BLAS kernels for the
+feasible point a solver picks) are written with fewer digits by their writer (``digits=3``)."""
+
+_EPS = 2.220446049250313e-16  # float64 machine epsilon (sys.float_info.epsilon)
+
+
+def _positive(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) \
+            or not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def _count(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        # numpy integers are not int subclasses: accept anything with an exact integer value
+        try:
+            ok = not isinstance(value, bool) and int(value) == value and int(value) >= 1
+        except (TypeError, ValueError, OverflowError):
+            ok = False
+        if not ok:
+            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
+def round_off_threshold(scale: float, n_steps: int,
+                        ops_per_step: float = ROUND_OFF_OPS_PER_STEP) -> float:
+    """``ops_per_step * n_steps * eps * scale``: the largest error round-off alone can make.
+
+    A quantity computed by ``n_steps`` RK4 steps from numbers of magnitude ``scale`` carries a
+    rounding error of at most about ``ops eps scale`` per step, accumulated linearly over the
+    steps (worst case, no cancellation assumed); ``ops = 16``: each RK4 step evaluates the
+    right-hand side four times and combines the stages, each evaluation rounding a few times on
+    numbers of size ``scale``. For the default single-robot run (60 000 steps, 2 m circle) that
+    is 4.3e-10 m for the position errors.
+
+    Parameters
+    ----------
+    scale : float
+        Magnitude of the numbers the quantity is computed from, > 0 (its own unit: e.g. the
+        largest reference coordinate [m] for a position error).
+    n_steps : int
+        Integration steps of the run, >= 1.
+    ops_per_step : float
+        Roundings per step, > 0 (default :data:`ROUND_OFF_OPS_PER_STEP`).
+    """
+    return (_positive("ops_per_step", float(ops_per_step)) * _count("n_steps", n_steps) * _EPS
+            * _positive("scale", float(scale) if _is_number(scale) else scale))
+
+
+def _is_number(x) -> bool:
+    return not isinstance(x, bool) and isinstance(x, int | float) or (
+        hasattr(x, "dtype") and getattr(x, "shape", None) == () and x.dtype.kind in "iuf")
+
+
+def _up_2_digits(x: float) -> float:
+    """``x > 0`` rounded *up* to two significant digits (the written bound is never below it)."""
+    text = f"{x:.1e}"
+    value = float(text)
+    if value < x:
+        mantissa, exponent = text.split("e")
+        value = float(f"{float(mantissa) + 0.1:.1f}e{exponent}")
+    return value
+
+
+def round_off_bound(scale: float, n_steps: int,
+                    ops_per_step: float = ROUND_OFF_OPS_PER_STEP) -> float:
+    """:func:`round_off_threshold` rounded up to two significant digits (what is written).
+
+    The threshold moves with the last bits of ``scale`` (a maximum over a simulated signal);
+    the bound does not, except when the threshold lies within those bits of a two-digit
+    boundary.
+    """
+    return _up_2_digits(round_off_threshold(scale, n_steps, ops_per_step))
+
+
+def format_bound(bound: float, unit: str = "") -> str:
+    """``"< 3.2e-09 m"``: the text of a value below ``bound`` (two significant digits)."""
+    text = f"< {_positive('bound', float(bound)):.1e}"
+    return f"{text} {unit}" if unit else text
+
+
+def committed_number(x, *, round_off: float | None = None,
+                     digits: int = SIGNIFICANT_DIGITS, unit: str = ""):
+    """``x`` as a committed file writes it (see the module docstring).
+
+    Parameters
+    ----------
+    x : float, int, bool, str or None
+        A value; ints, bools, strings and None are returned unchanged, a numpy scalar is first
+        converted to its Python value.
+    round_off : float, optional
+        The run's round-off bound (:func:`round_off_bound`, in the unit of ``x``): a nonzero
+        ``|x|`` below it becomes :func:`format_bound`'s text, and no float is written finer
+        than the bound's decade. None: only ``digits`` apply (numbers that do not come from an
+        integration).
+    digits : int
+        Significant digits kept, >= 1.
+    unit : str
+        Appended to a bound's text (JSON keys carry their unit: leave it empty there).
+
+    Returns
+    -------
+    float, int, bool, str or None
+        Non-finite floats become the strings ``"nan"``, ``"inf"``, ``"-inf"``.
+    """
+    if hasattr(x, "item") and getattr(x, "shape", None) == ():
+        x = x.item()
+    if not isinstance(x, float):
+        return x
+    digits = _count("digits", digits)
+    if not math.isfinite(x):
+        return str(x)
+    if x == 0.0:
+        return 0.0  # exact zeros are exact everywhere; -0.0 is a sign of rounding: dropped
+    if round_off is not None:
+        bound = _positive("round_off", float(round_off))
+        if abs(x) < bound:
+            return format_bound(bound, unit)
+    places = digits - 1 - math.floor(math.log10(abs(x)))
+    if round_off is not None:
+        places = min(places, -math.floor(math.log10(bound)))
+    # round() of a float is correctly rounded from its exact binary value (no platform libm)
+    value = round(x, places)
+    return 0.0 if value == 0.0 else float(value)
+
+
+def committed(payload, *, round_off: float | None = None, digits: int = SIGNIFICANT_DIGITS,
+              keep: tuple[str, ...] = ("parameters",), exact: bool = False):
+    """A copy of ``payload`` (dicts, lists, tuples, numbers, strings, numpy arrays and
+    scalars) with every number as :func:`committed_number` writes it.
+
+    Values under a key in ``keep`` (default ``"parameters"``: the inputs a run was given, which
+    are not computed) are copied unrounded, only converted to JSON types. Dict keys become
+    strings. ``exact=True`` rounds nothing (only the conversion to JSON types).
+    """
+    def walk(value, rounding: bool):
+        if hasattr(value, "tolist") and not isinstance(value, str):
+            value = value.tolist()  # numpy arrays and scalars
+        if isinstance(value, dict):
+            return {str(k): walk(v, rounding and str(k) not in keep) for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return [walk(v, rounding) for v in value]
+        if isinstance(value, float) and not rounding:
+            return value if math.isfinite(value) else str(value)
+        return committed_number(value, round_off=round_off, digits=digits) if rounding \
+            else value
+
+    return walk(payload, not exact)
+
+
+_DIGEST_SKIP = ("__pycache__",)
+
+
+def source_digest() -> str:
+    """sha256 (first 16 hex digits) over every file of the ``formation_lib`` package.
+
+    Relative path and bytes of each file (Python sources and package data, e.g. stored
+    designs), in sorted order; compiled caches (``__pycache__``, ``*.pyc``) are skipped. Any
+    change of the code changes it; a committed output that records another digest is older
+    than the code (REPRODUCTION.md says so).
+    """
+    h = hashlib.sha256()
+    package = Path(__file__).resolve().parent
+    for path in sorted(package.rglob("*"), key=lambda p: p.relative_to(package).as_posix()):
+        rel = path.relative_to(package)
+        if not path.is_file() or any(part in _DIGEST_SKIP for part in rel.parts) \
+                or path.suffix in (".pyc", ".pyo"):
+            continue
+        h.update(rel.as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def _library() -> dict[str, str]:
+    import importlib.metadata
+
+    try:
+        version = importlib.metadata.version("formation_lib")
+    except importlib.metadata.PackageNotFoundError:
+        version = "unknown"
+    return {"version": version, "source_digest": source_digest()}
+
+
+COMMITTED_ENV = "FORMATION_LIB_COMMITTED_OUTPUTS"
+"""Set to ``1`` by ``make figures`` / ``make studies`` (``scripts/figures_batch.py``) for its
+kernels: their metrics files are committed, so :func:`write_metrics_json` rounds them. Anywhere
+else (a user's ``runs/`` folder, tests, a notebook run by hand) metrics keep full precision."""
+
+
+def committed_outputs() -> bool:
+    """Whether this process writes committed outputs (:data:`COMMITTED_ENV` is ``1``)."""
+    return os.environ.get(COMMITTED_ENV, "") == "1"
+
+
+def write_committed_json(path: str | os.PathLike, payload, *, round_off: float | None = None,
+                         digits: int = SIGNIFICANT_DIGITS,
+                         keep: tuple[str, ...] = ("parameters",)) -> Path:
+    """Write ``payload`` (a mapping) as a committed metrics file, atomically.
+
+    Numbers as :func:`committed` writes them; the key ``library`` records the package version
+    and :func:`source_digest`; sorted keys and two-space indents (the same values give the same
+    bytes). Returns ``path``.
+    """
+    return _write_json(path, payload, round_off=round_off, digits=digits, keep=keep,
+                       rounded=True)
+
+
+def write_metrics_json(path: str | os.PathLike, payload, *, round_off: float | None = None,
+                       digits: int = SIGNIFICANT_DIGITS,
+                       keep: tuple[str, ...] = ("parameters",)) -> Path:
+    """A metrics file: :func:`write_committed_json` when :func:`committed_outputs`, else the
+    same file at full precision (every float's ``repr``; non-finite floats as strings)."""
+    return _write_json(path, payload, round_off=round_off, digits=digits, keep=keep,
+                       rounded=committed_outputs())
+
+
+def _write_json(path, payload, *, round_off, digits, keep, rounded: bool) -> Path:
+    if not isinstance(payload, dict):
+        raise ValueError(f"payload must be a dict, got {type(payload).__name__}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = committed(payload, round_off=round_off, digits=digits,
+                     keep=keep if rounded else ("",), exact=not rounded)
+    data["library"] = _library()
+    return atomic_write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")

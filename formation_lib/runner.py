@@ -169,13 +169,33 @@ def _kernel_env() -> None:
 
 
 def kernel_manager_class():
-    """A kernel manager on the IPC transport (local sockets, no TCP warning from ipykernel)."""
+    """A kernel manager on the IPC transport: local sockets, no TCP warning from ipykernel.
+
+    Each kernel gets its own folder for its sockets (``<tmp>/formation_lib-ipc-*/kernel-<n>``,
+    removed when the kernel is cleaned up): jupyter_client numbers IPC sockets by the first free
+    ``<ip>-<n>`` path, and two kernels starting at once with the default ``ip`` (``kernel-ipc``
+    in the working folder) could both pick the same numbers. The connection file already has a
+    unique name (``kernel-<uuid>.json``). The folder is in the temporary directory because a
+    socket path is limited to ~107 bytes.
+    """
+    import tempfile
+
     from jupyter_client.manager import KernelManager
 
     class IpcKernelManager(KernelManager):
         def __init__(self, **kwargs):
             kwargs.setdefault("transport", "ipc")
+            if kwargs["transport"] == "ipc" and "ip" not in kwargs:
+                self._ipc_dir = tempfile.mkdtemp(prefix="formation_lib-ipc-")
+                kwargs["ip"] = os.path.join(self._ipc_dir, "kernel")
             super().__init__(**kwargs)
+
+        # the coroutine behind cleanup_resources, which shutdown_kernel awaits directly
+        async def _async_cleanup_resources(self, restart: bool = False) -> None:
+            await super()._async_cleanup_resources(restart=restart)
+            folder = getattr(self, "_ipc_dir", None)
+            if folder is not None and not restart:
+                shutil.rmtree(folder, ignore_errors=True)
 
     return IpcKernelManager
 

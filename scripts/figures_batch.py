@@ -227,6 +227,8 @@ def _execute_notebook(run: Run, notebooks: Path, output_dir: Path, out_nb: Path,
     """Execute ``run``'s notebook writing its figures into ``output_dir`` (no publication)."""
     import papermill as pm
 
+    from formation_lib.runner import kernel_manager_class
+
     params = dict(run.parameters, **overrides)
     params["output_dir"] = str(output_dir)
     # the notebook parameter contract, before any kernel starts: unknown names, bad run names
@@ -240,9 +242,12 @@ def _execute_notebook(run: Run, notebooks: Path, output_dir: Path, out_nb: Path,
     try:
         # "immediate": the kernel is killed once its last cell has finished (every file it
         # wrote is closed by then) instead of a graceful exit that costs ~1-3 s of teardown
+        # IPC kernels, each with its own socket folder (formation_lib.runner: no TCP warning,
+        # no port collisions between the batch's parallel kernels)
         pm.execute_notebook(str(notebooks / run.notebook), str(out_nb), parameters=params,
                             cwd=str(notebooks), progress_bar=False, kernel_name="python3",
-                            shutdown_kernel="immediate")
+                            shutdown_kernel="immediate",
+                            kernel_manager_class=kernel_manager_class())
     except pm.PapermillExecutionError as exc:
         raise RunFailed(
             f"make figures: run {run.name!r} of notebooks/{run.notebook} failed in cell "
@@ -417,7 +422,6 @@ def _run_all(runs: list[Run], paths: Paths, stage: Path, jobs: int, overrides: d
             out = stage / "runs" / run.name
             out.mkdir(parents=True)
             nb = stage / "executed" / f"{run.name}.ipynb"
-            print(f"[{k}/{total}] {run.name} (notebooks/{run.notebook}) ...", flush=True)
             t0 = time.time()
             try:
                 _execute_notebook(run, paths.notebooks, out, nb, overrides)
@@ -427,7 +431,9 @@ def _run_all(runs: list[Run], paths: Paths, stage: Path, jobs: int, overrides: d
             t1 = time.time()
             n = sum(1 for p in out.rglob("*") if p.is_file())
             extra = f" ({_timings(nb, t0, t1)})" if timings else ""
-            print(f"[{k}/{total}] {run.name}: {n} files in {t1 - t0:.1f} s{extra}", flush=True)
+            # the log: one line per run (and the errors)
+            print(f"[{k}/{total}] {run.name} (notebooks/{run.notebook}): {n} files in "
+                  f"{t1 - t0:.1f} s{extra}", flush=True)
             done.put((run, None, t1 - t0))
 
     threads = [threading.Thread(target=worker, daemon=True, name=f"batch-{i}")
@@ -596,6 +602,8 @@ def main(argv: list[str] | None = None) -> int:
         # executed notebooks and the log
         os.environ.setdefault("FORMATION_LIB_PROGRESS", "0")
         os.environ.setdefault("FORMATION_LIB_COMPILE_NOTICE", "0")
+        # what the kernels write is committed: rounded, round-off as bounds (publish.committed)
+        os.environ[COMMITTED_ENV] = "1"
         try:
             durations = _run_all(runs, paths, stage, args.jobs, overrides, args.timings)
             _fault("after-stage")
@@ -676,6 +684,7 @@ def main(argv: list[str] | None = None) -> int:
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from formation_lib.publish import (  # noqa: E402
+    COMMITTED_ENV,
     DeferredSignals,
     Publication,
     PublicationInterrupted,

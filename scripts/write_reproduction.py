@@ -41,7 +41,8 @@ def _paper_like_cell(metrics_dir: Path, run: str, row: dict) -> str:
             target = next(t for t in TARGETS if t.run == run
                           and (t.claim.figure, t.claim.quantity) == (row["figure"],
                                                                      row["quantity"]))
-            if target.kind != "bound":
+            if target.kind != "bound" and not isinstance(other["reproduced"], str):
+                # (a string is a round-off bound, "< 9.8e-10": no ratio to the paper's number)
                 ratio = other["reproduced"] / target.claim.value
                 band = "in band" if target.deficit(other["reproduced"]) == 0.0 else "**outside**"
                 verdict += f"; {format_value(ratio)} of the paper's, {band}"
@@ -144,6 +145,33 @@ def _studies_section(metrics_dir: Path) -> list[str]:
     return lines + [""]
 
 
+def _provenance_section(metrics_dir: Path) -> list[str]:
+    """Which code wrote each metrics file (its ``library.source_digest``) against this code's."""
+    from formation_lib.publish import source_digest
+
+    current = source_digest()
+    lines = ["## Which code wrote these numbers", "",
+             f"This report was written by formation_lib with source digest `{current}` "
+             "(sha256 of every file of the package, `formation_lib.publish.source_digest`). "
+             "Committed numbers are rounded (`formation_lib.publish.committed_number`: six "
+             "significant digits, three for LMI solutions, values at round-off level written "
+             "as their bound `< ...`); full precision is in the result objects and in a run "
+             "folder's own metrics (`runs/`).", ""]
+    older = []
+    for path in sorted(metrics_dir.glob("*.json")):
+        digest = (json.loads(path.read_text()).get("library") or {}).get("source_digest")
+        if digest != current:
+            older.append(f"- `metrics/{path.name}`: "
+                         + (f"written by source digest `{digest}`" if digest
+                            else "written before digests were recorded"))
+    if older:
+        lines += ["Older than the code (written by another version of the package; "
+                  "`make figures` or `make studies` rewrites them):", "", *older]
+    else:
+        lines.append("Every metrics file was written by this code.")
+    return lines + [""]
+
+
 def _errata_section() -> list[str]:
     lines = ["## Errata: where the print cannot be right", "",
              "| where | printed | implemented | why | test |", "|---|---|---|---|---|"]
@@ -190,6 +218,7 @@ def render_report(figures_dir: Path, report_path: Path,
     lines += _claims_section(figures_dir / "metrics")
     lines += _calibration_section(figures_dir / "metrics")
     lines += _studies_section(figures_dir / "metrics")
+    lines += _provenance_section(figures_dir / "metrics")
     lines += _errata_section()
     lines += _choices_section()
     lines += _thumbnails(figures_dir, report_path.parent, link_dir)

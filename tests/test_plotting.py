@@ -75,16 +75,25 @@ def test_threshold_is_its_definition():
         figure_aids.is_round_off([np.inf], 1.0, 10)
 
 
+def test_bound_is_the_threshold_rounded_up_to_two_digits():
+    thr = figure_aids.round_off_threshold(2.0, 60_000)  # 4.26e-10
+    assert figure_aids.round_off_bound(2.0, 60_000) == 4.3e-10 >= thr
+    assert figure_aids.round_off_bound(2.0 * (1 + 4 * EPS), 60_000) == 4.3e-10  # last bits
+    # a threshold exactly on two digits is its own bound, never rounded down
+    assert figure_aids.round_off_bound(1.0, 1, ops_per_step=3.2e-9 / EPS) == pytest.approx(3.2e-9)
+
+
 @pytest.mark.parametrize("factor, annotated", [(0.99, True), (1.01, False)])
-def test_round_off_annotation_appears_exactly_below_the_threshold(factor, annotated):
+def test_round_off_panel_appears_exactly_below_the_bound_and_draws_no_samples(factor, annotated):
     # 60 s at 1 ms: 60 000 steps; the e_x, e_y scale is the largest reference coordinate
     res = _result()
     scale = float(np.max(np.abs(res.reference_pose[:, 0, :2])))
-    thr = 16 * 60_000 * EPS * scale
+    bound = figure_aids.round_off_bound(scale, 60_000)
+    assert bound >= 16 * 60_000 * EPS * scale
     t = res.time
     pe = np.zeros((len(t), 1, 3))
-    pe[:, 0, 0] = factor * thr * np.sin(t)  # reaches factor * thr near t = pi/2 + 2 pi k
-    pe[:, 0, 0] *= factor * thr / np.max(np.abs(pe[:, 0, 0]))  # exactly factor * thr
+    pe[:, 0, 0] = np.sin(t)
+    pe[:, 0, 0] *= factor * bound / np.max(np.abs(pe[:, 0, 0]))  # peaks at factor * bound
     pe[:, 0, 1] = 1e-3 * np.exp(-t)  # a real signal: never annotated
     axes = plotting.plot_posture_error(_result(posture=pe))
     assert bool(_texts(axes[0], "round-off")) is annotated
@@ -92,8 +101,12 @@ def test_round_off_annotation_appears_exactly_below_the_threshold(factor, annota
     assert _texts(axes[2], "round-off")  # e_theta identically zero: round-off level
     if annotated:
         text = _texts(axes[0], "round-off")[0].get_text()
-        assert text.startswith(f"round-off level: max {factor * thr:.1e} m")
-        assert axes[0].get_ylim() == pytest.approx((-thr, thr))
+        assert text.startswith(f"round-off level: every sample < {bound:.1e} m")
+        assert axes[0].get_ylim() == pytest.approx((-1.5 * bound, 1.5 * bound))
+        # deterministic: the zero line only, not the samples (their digits are the CPU's)
+        assert [tuple(line.get_ydata()) for line in axes[0].lines] == [(0.0, 0.0)]
+    else:
+        assert len(axes[0].lines) == 1 and len(axes[0].lines[0].get_ydata()) == len(t)
 
 
 def test_round_off_annotation_on_the_velocity_errors():

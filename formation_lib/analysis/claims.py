@@ -91,17 +91,25 @@ DISPLAY_FLOOR = 1e-8
 """Values below this print as ``<1e-08``: a decade under the paper's smallest bound (2e-7)."""
 
 
-def format_value(x: float) -> str:
-    """Three significant digits; values below :data:`DISPLAY_FLOOR` print as ``<1e-08``.
+def format_value(x: float, round_off: float | None = None) -> str:
+    """Three significant digits; values at round-off print as a bound.
 
-    Numbers at the level of round-off or of the 1e-12 heading integration (1e-14 on one
-    machine, 3e-15 on another) would make the stored notebook outputs differ across machines,
-    and they carry no information beyond "zero" next to the paper's bounds.
+    With ``round_off`` (the run's bound, :func:`formation_lib.analysis.precision.run_round_off`)
+    a value below it prints as ``< 9.8e-10`` (:func:`formation_lib.publish.format_bound`);
+    without, values below :data:`DISPLAY_FLOOR` print as ``<1e-08``. Numbers at the level of
+    round-off or of the 1e-12 heading integration (1e-14 on one machine, 3e-15 on another) would
+    make the stored notebook outputs differ across machines, and they carry no information
+    beyond "zero" next to the paper's bounds. Strings (bounds read back from a committed metrics
+    file) are returned as they are.
     """
     if isinstance(x, str):
         return x
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "n/a"
+    if round_off is not None and x != 0 and abs(x) < round_off:
+        from formation_lib.publish import format_bound
+
+        return format_bound(round_off)
     if abs(x) < DISPLAY_FLOOR:
         return f"<{DISPLAY_FLOOR:.0e}"
     return f"{x:.3g}"
@@ -138,11 +146,13 @@ def evaluate_claims(claims: Sequence[Claim], metrics: Mapping[str, Mapping[str, 
     return rows
 
 
-def format_claims_table(rows: Sequence[Mapping[str, object]]) -> str:
-    """Plain-text table of :func:`evaluate_claims` rows, stable across machines."""
+def format_claims_table(rows: Sequence[Mapping[str, object]],
+                        round_off: float | None = None) -> str:
+    """Plain-text table of :func:`evaluate_claims` rows, stable across machines (values below
+    the run's ``round_off`` bound as the bound, :func:`format_value`)."""
     header = ("figure", "robot", "quantity", "paper", "reproduced", "holds")
     lines = [[str(r["figure"]), str(r["robot"]), str(r["quantity"]), str(r["paper"]),
-              format_value(r["reproduced"]),
+              format_value(r["reproduced"], round_off),
               {True: "yes", False: "NO", None: "(magnitude)"}[r["holds"]]] for r in rows]
     widths = [max(len(h), *(len(line[k]) for line in lines)) for k, h in enumerate(header)]
     fmt = "  ".join(f"{{:{w}s}}" for w in widths)

@@ -7,7 +7,6 @@ functions turn a result into the paper's figures and a metrics JSON with the cla
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -19,6 +18,7 @@ import numpy as np
 from formation_lib._array import is_real
 from formation_lib.analysis.claims import CLAIMS, evaluate_claims, format_claims_table, format_value
 from formation_lib.analysis.metrics import formation_metrics, tracking_metrics
+from formation_lib.analysis.precision import run_round_off
 from formation_lib.control.certificate import CertificationStatus, uncertified
 from formation_lib.control.kanayama import Kanayama
 from formation_lib.reference.curves import circle
@@ -285,26 +285,34 @@ def formation_figures(result: SimulationResult, figure_names: Mapping[str, str],
     return [f for f, _ in figs]
 
 
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    return value
+FALLBACK_SCALE = 20.0
+"""Scale of :func:`write_metrics`'s round-off bound when the caller gives none: above every
+quantity of the batch's runs (wheel speeds up to the 15 rad/s limit plus the PID loop's 13.5 %
+overshoot, positions on circles of up to 15 m, headings within pi)."""
 
 
-def write_metrics(path: str | os.PathLike, payload: Mapping) -> Path:
-    """Write ``payload`` as sorted, indented JSON (same input, same bytes), atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(_jsonable(payload), indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
-    return path
+def write_metrics(path: str | os.PathLike, payload: Mapping, *, round_off: float | None = None,
+                  digits: int | None = None) -> Path:
+    """Write ``payload`` as a metrics file (``publish.write_metrics_json``), rounded when it is
+    a committed output (``make figures`` / ``make studies``), at full precision otherwise.
+
+    In a committed file, values below ``round_off`` (the run's bound,
+    :func:`formation_lib.analysis.precision.run_round_off`) are written as the bound, other
+    numbers to ``digits`` significant digits (default
+    :data:`formation_lib.publish.SIGNIFICANT_DIGITS`); the package's source digest is recorded.
+    Without ``round_off``, a payload whose ``parameters`` give ``t_final`` and ``dt`` [s] gets
+    the bound of that many steps at :data:`FALLBACK_SCALE` (e.g. the calibration study's).
+    Sorted keys: the same values give the same bytes. Atomic.
+    """
+    from formation_lib.analysis.precision import study_round_off
+    from formation_lib.publish import SIGNIFICANT_DIGITS, write_metrics_json
+
+    params = payload.get("parameters") or {}
+    if round_off is None and is_real(params.get("t_final")) and is_real(params.get("dt")) \
+            and params["t_final"] > 0 and params["dt"] > 0:
+        round_off = study_round_off(params["t_final"], params["dt"], FALLBACK_SCALE)
+    return write_metrics_json(path, dict(payload), round_off=round_off,
+                              digits=SIGNIFICANT_DIGITS if digits is None else digits)
 
 
 def report(result: SimulationResult, claims_key: str, run_name: str,
@@ -327,8 +335,9 @@ def report(result: SimulationResult, claims_key: str, run_name: str,
     status = getattr(result, "certification", None)
     if status is not None:
         payload["certification"] = status_payload(status)
-    write_metrics(Path(output_dir) / "metrics" / f"{run_name}.json", payload)
-    table = format_claims_table(rows)
+    write_metrics(Path(output_dir) / "metrics" / f"{run_name}.json", payload,
+                  round_off=run_round_off(result))
+    table = format_claims_table(rows, round_off=run_round_off(result))
     return table if status is None else f"{status}\n\n{table}"
 
 
@@ -502,7 +511,10 @@ def pdc_report(study: PdcStudy, run_name: str, parameters: Mapping[str, object],
                           paper_start_certified=study.paper_start_certified),
         claims=rows,
     )
-    write_metrics(Path(output_dir) / "metrics" / f"{run_name}.json", payload)
+    # LMI numbers: a solver's feasible point and margins hold to its tolerance (~1e-8
+    # relative; ~1e-5 between BLAS kernels), so three digits, and margins below 1e-6 as bounds
+    write_metrics(Path(output_dir) / "metrics" / f"{run_name}.json", payload, round_off=1e-6,
+                  digits=3)
     ok = all(m > 0 for m in margins.values())
     lines = [
         *([] if study.certification is None else [str(study.certification), ""]),

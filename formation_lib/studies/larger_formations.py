@@ -256,7 +256,11 @@ def formation_study_report(study: Sequence[FormationRun], run_name: str,
                    runs={run.name: dict(description=run.description, **run.metrics)
                          for run in study},
                    claims=rows)
-    write_metrics(Path(output_dir) / "metrics" / f"{run_name}.json", payload)
+    from formation_lib.analysis.precision import run_round_off
+
+    # one file, one bound: the largest of the runs' (each number is at most that round-off)
+    write_metrics(Path(output_dir) / "metrics" / f"{run_name}.json", payload,
+                  round_off=max(run_round_off(run.result) for run in study))
     width = max(len(r["run"]) for r in rows)
     lines = [f"{'run':<{width}}  min dist [m]  pair        at [s]  max pos err [m]  claim"]
     for run, r in zip(study, rows, strict=True):

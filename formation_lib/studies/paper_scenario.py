@@ -301,8 +301,11 @@ def claims_report(result, claims_key: str, run_name: str, parameters: Mapping[st
     status = getattr(result, "certification", None)  # experiments.ExperimentResult
     if status is not None:
         payload["certification"] = status_payload(status)
-    write_metrics(Path(output_dir) / "metrics" / f"{run_name}.json", payload)
-    table = format_claims_table(rows)
+    from formation_lib.analysis.precision import run_round_off
+
+    write_metrics(Path(output_dir) / "metrics" / f"{run_name}.json", payload,
+                  round_off=run_round_off(result))
+    table = format_claims_table(rows, round_off=run_round_off(result))
     if diffs:
         table = table.replace("(magnitude)", "not judged ")
         table = (f"ANOTHER SCENARIO ({_describe(diffs, with_paper=True)}): the paper's claims "

@@ -658,6 +658,16 @@ def _claims(study: RobustnessStudy) -> list[dict]:
     return rows
 
 
+def _round_off(study: RobustnessStudy) -> float:
+    """The study's round-off bound (:func:`formation_lib.analysis.precision.study_round_off`):
+    its runs' length and step, at the largest wheel speed of any case."""
+    from formation_lib.analysis.precision import study_round_off
+
+    return study_round_off(study.parameters["t_final"], study.parameters["dt"],
+                           *(c.metrics.get("max_wheel_speed_rad_s", float("nan"))
+                             for c in study.cases))
+
+
 def robustness_report(study: RobustnessStudy, run_name: str, parameters: Mapping[str, object],
                       output_dir: str | os.PathLike) -> str:
     """Write ``output_dir/metrics/<run_name>.json`` and return the table of cases and claims.
@@ -665,6 +675,7 @@ def robustness_report(study: RobustnessStudy, run_name: str, parameters: Mapping
     The JSON holds the parameters, every case under ``robots`` (its metrics, status, factors,
     control period and noise, keyed by label) and the claims with their verdicts.
     """
+    from formation_lib.analysis.claims import format_value
     from formation_lib.studies.experiments import write_metrics
 
     rows = _claims(study)
@@ -681,10 +692,11 @@ def robustness_report(study: RobustnessStudy, run_name: str, parameters: Mapping
     payload = dict(run=run_name, experiment="robustness", parameters=dict(parameters),
                    study_parameters=study.parameters, summary=summary, robots=robots,
                    claims=rows)
-    write_metrics(Path(output_dir) / "metrics" / f"{run_name}.json", payload)
+    bound = _round_off(study)
+    write_metrics(Path(output_dir) / "metrics" / f"{run_name}.json", payload, round_off=bound)
 
-    def fmt(v) -> str:
-        return f"{v:.3g}" if isinstance(v, float) else str(v)
+    def fmt(v) -> str:  # round-off as the study's bound (stable across machines)
+        return format_value(v, bound) if isinstance(v, float) else str(v)
 
     width = max(len(c.label) for c in study.cases)
     lines = [f"{'case':<{width}}  {'steady |p_e| [m]':>16}  {'steady |e_th| [rad]':>19}  "
@@ -693,9 +705,9 @@ def robustness_report(study: RobustnessStudy, run_name: str, parameters: Mapping
         if c.kind in ("sample", "sweep"):
             continue  # summarised below; every one is in the JSON
         m = c.metrics
-        lines.append(f"{c.label:<{width}}  {m['steady_position_error_m']:16.3g}  "
-                     f"{m['steady_orientation_error_rad']:19.3g}  "
-                     f"{m['max_wheel_speed_rad_s']:18.3g}  {c.status}")
+        lines.append(f"{c.label:<{width}}  {fmt(m['steady_position_error_m']):>16}  "
+                     f"{fmt(m['steady_orientation_error_rad']):>19}  "
+                     f"{fmt(m['max_wheel_speed_rad_s']):>18}  {c.status}")
     for ctrl in study.parameters["controllers"]:
         for kind in ("sample", "sweep"):
             rows_k = study.select(ctrl, kind)
@@ -703,8 +715,8 @@ def robustness_report(study: RobustnessStudy, run_name: str, parameters: Mapping
                 pos = [_steady(c, "steady_position_error_m") for c in rows_k]
                 peak = [_steady(c, "max_wheel_speed_rad_s") for c in rows_k]
                 lines.append(f"{ctrl} {kind} ({len(rows_k)} plants): steady |p_e| "
-                             f"{np.nanmin(pos):.3g} to {np.nanmax(pos):.3g} m, peak wheel "
-                             f"{np.nanmax(peak):.3g} rad/s, "
+                             f"{fmt(float(np.nanmin(pos)))} to {fmt(float(np.nanmax(pos)))} m, "
+                             f"peak wheel {fmt(float(np.nanmax(peak)))} rad/s, "
                              f"{sum(c.failed for c in rows_k)} failed")
     lines.append("")
     for r in rows:

@@ -13,9 +13,12 @@ draw what they decide (:mod:`formation_lib.viz.plotting` calls them):
   default single-robot run (60 000 steps, 2 m circle) that is 4.3e-10 m for the position errors
   and 1e-9 rad/s for the wheel-speed errors, against a recorded maximum of 4e-13 m and 1.4e-10
   rad/s when the robot starts on its reference, and 5 orders of magnitude below the paper's
-  smallest stated bound (4e-5 rad). A plotted quantity whose maximum stays below it is drawn on
-  an axis scaled to the threshold (so it is flat, which is what it is) with the text
-  "round-off level: max ..." in the axes.
+  smallest stated bound (4e-5 rad). The formula and the bound (the threshold rounded up to two
+  digits, the number that is written) live in :mod:`formation_lib.publish`, with every other
+  rule of what committed outputs say. A plotted quantity whose maximum stays below the bound is
+  drawn as the zero line and the band ``|y| < bound`` with the text "round-off level: every
+  sample < ..." (not its samples: their digits are the CPU's rounding and differ between
+  machines).
 * **Fast transients** (:func:`fast_transient_window`, :func:`add_transient_inset`): when a
   signal's excursion (from its first sample above 10 % of its peak to its last above 1 %) fills
   at most 5 % of the time axis, an inset zooms on it (the 0.3 s wheel-speed transient of the
@@ -26,85 +29,73 @@ draw what they decide (:mod:`formation_lib.viz.plotting` calls them):
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from matplotlib.ticker import MaxNLocator
+
+from formation_lib.publish import (
+    ROUND_OFF_OPS_PER_STEP,
+    format_bound,
+    round_off_bound,
+    round_off_threshold,
+)
 
 __all__ = [
     "ROUND_OFF_OPS_PER_STEP",
     "round_off_threshold",
+    "round_off_bound",
     "is_round_off",
+    "draw_round_off",
     "annotate_round_off",
     "fast_transient_window",
     "add_transient_inset",
     "legend_below",
 ]
 
-ROUND_OFF_OPS_PER_STEP = 16.0
-"""Roundings per RK4 step charged to a quantity of the signal's scale (module docstring)."""
-
-_EPS = float(np.finfo(float).eps)
-
-
-def _positive(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float | np.number) \
-            or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return float(value)
-
-
-def round_off_threshold(scale: float, n_steps: int,
-                        ops_per_step: float = ROUND_OFF_OPS_PER_STEP) -> float:
-    """``ops_per_step * n_steps * eps * scale``: the largest error round-off alone can make.
-
-    Parameters
-    ----------
-    scale : float
-        Magnitude of the numbers the quantity is computed from, > 0 (its own unit: e.g. the
-        largest reference coordinate [m] for a position error).
-    n_steps : int
-        Integration steps of the run, >= 1.
-    ops_per_step : float
-        Roundings per step, > 0 (default :data:`ROUND_OFF_OPS_PER_STEP`).
-    """
-    if isinstance(n_steps, bool) or not isinstance(n_steps, int | np.integer) or n_steps < 1:
-        raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
-    return (_positive("ops_per_step", ops_per_step) * int(n_steps) * _EPS
-            * _positive("scale", scale))
-
-
 def is_round_off(signal, scale: float, n_steps: int,
                  ops_per_step: float = ROUND_OFF_OPS_PER_STEP) -> bool:
-    """Whether ``max |signal|`` is below :func:`round_off_threshold` (so it is not signal).
+    """Whether ``max |signal|`` is below :func:`round_off_bound` (so it is not signal).
 
-    Raises ``ValueError`` for an empty or non-finite ``signal`` (a diverged run is not
-    round-off).
+    The bound is the threshold rounded up to two significant digits, the number the figures and
+    the committed files write (:mod:`formation_lib.publish`). Raises ``ValueError`` for an empty
+    or non-finite ``signal`` (a diverged run is not round-off).
     """
     x = np.asarray(signal, dtype=float)
     if x.size == 0 or not np.all(np.isfinite(x)):
         raise ValueError(f"signal must be a non-empty array of finite numbers, got "
                          f"{'an empty array' if x.size == 0 else 'non-finite values'}")
-    return bool(np.max(np.abs(x)) < round_off_threshold(scale, n_steps, ops_per_step))
+    return bool(np.max(np.abs(x)) < round_off_bound(scale, n_steps, ops_per_step))
 
 
-def annotate_round_off(ax, signal, *, scale: float, n_steps: int, unit: str,
-                       ops_per_step: float = ROUND_OFF_OPS_PER_STEP):
-    """If ``signal`` is round-off, say so in ``ax`` and scale its y axis to the threshold.
+def draw_round_off(ax, time, bound: float, *, unit: str, color: str = "k"):
+    """A round-off panel drawn deterministically: the zero line and the band ``|y| < bound``.
 
-    Returns the ``Text`` added, or None when ``signal`` is above the threshold (then nothing
-    changes).
+    The samples are not drawn: below the bound they are the CPU's rounding, which differs
+    between machines (and would make the committed PNG/SVG differ with it). The x axis spans
+    ``time`` [s], the y axis ``1.5 bound``. Returns the ``Text`` (``gid = "round-off"``).
     """
-    if not is_round_off(signal, scale, n_steps, ops_per_step):
-        return None
-    threshold = round_off_threshold(scale, n_steps, ops_per_step)
-    peak = float(np.max(np.abs(np.asarray(signal, dtype=float))))
-    ax.set_ylim(-threshold, threshold)
-    return ax.text(0.02, 0.95, f"round-off level: max {peak:.1e} {unit}\n"
-                   f"(below {ops_per_step:g} N eps scale = {threshold:.1e} {unit})",
+    t = np.asarray(time, dtype=float)
+    ax.axhspan(-bound, bound, color=color, alpha=0.12, lw=0, gid="round-off-band")
+    ax.axhline(0.0, color=color, lw=0.8, gid="round-off-zero")
+    ax.set_xlim(float(t[0]), float(t[-1]))
+    ax.set_ylim(-1.5 * bound, 1.5 * bound)
+    return ax.text(0.02, 0.95, f"round-off level: every sample {format_bound(bound, unit)}\n"
+                   f"({ROUND_OFF_OPS_PER_STEP:g} N eps scale; samples not drawn)",
                    transform=ax.transAxes, ha="left", va="top", fontsize=6,
                    bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="0.6", lw=0.5),
                    gid="round-off")
+
+
+def annotate_round_off(ax, time, signal, *, scale: float, n_steps: int, unit: str,
+                       color: str = "k", ops_per_step: float = ROUND_OFF_OPS_PER_STEP):
+    """If ``signal`` is round-off, draw its panel with :func:`draw_round_off` instead of it.
+
+    Returns the ``Text`` added, or None when ``signal`` is above the bound (then nothing is
+    drawn: the caller plots the signal).
+    """
+    if not is_round_off(signal, scale, n_steps, ops_per_step):
+        return None
+    return draw_round_off(ax, time, round_off_bound(scale, n_steps, ops_per_step), unit=unit,
+                          color=color)
 
 
 def fast_transient_window(time, signal, start_level: float = 0.1, end_level: float = 0.01,

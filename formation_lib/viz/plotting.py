@@ -151,12 +151,15 @@ def _n_steps(result: SimulationResult) -> int:
     return max(1, int(round((result.time[-1] - result.time[0]) / result.dt)))
 
 
-def _panel_aids(ax, time, signal, scale: float, n_steps: int, unit: str, color: str,
-                round_off: bool, inset: bool) -> None:
-    """Round-off annotation or fast-transient inset for one panel (:mod:`figure_aids`)."""
+def _panel(ax, time, signal, scale: float, n_steps: int, unit: str, color: str,
+           round_off: bool, inset: bool) -> None:
+    """One panel: the round-off band when ``signal`` is round-off (:mod:`figure_aids`; its
+    samples not drawn), else the signal, with a fast-transient inset."""
     if round_off and scale > 0 and figure_aids.annotate_round_off(
-            ax, signal, scale=scale, n_steps=n_steps, unit=unit) is not None:
+            ax, time, signal, scale=scale, n_steps=n_steps, unit=unit,
+            color=color) is not None:
         return
+    ax.plot(time, signal, color=color)
     window = figure_aids.fast_transient_window(time, signal) if inset else None
     if window is not None:
         figure_aids.add_transient_inset(ax, time, signal, window, color=color)
@@ -166,10 +169,11 @@ def plot_posture_error(result: SimulationResult, robot: str | None = None, axes=
                        title: str | None = None, round_off: bool = True, inset: bool = True):
     """``e_x``, ``e_y`` [m] and ``e_theta`` [rad] of one robot against time (Figs. 5, 8, 12-14).
 
-    A panel whose maximum is below the round-off threshold
-    (:func:`formation_lib.viz.figure_aids.round_off_threshold`; scale: the largest reference
-    coordinate for ``e_x``, ``e_y``, the largest heading for ``e_theta``) says so in its axes
-    (``round_off``); a fast transient gets an inset (``inset``).
+    A panel whose maximum is below the round-off bound
+    (:func:`formation_lib.viz.figure_aids.round_off_bound`; scale: the largest reference
+    coordinate for ``e_x``, ``e_y``, the largest heading for ``e_theta``) is drawn as the zero
+    line and the band below the bound, its samples not drawn (``round_off``); a fast transient
+    gets an inset (``inset``).
     """
     i = result.index(robot) if robot is not None else 0
     axes = _stacked_axes(3, axes)
@@ -178,10 +182,9 @@ def plot_posture_error(result: SimulationResult, robot: str | None = None, axes=
     scales = (float(np.max(np.abs(result.reference_pose[:, i, :2]))),) * 2 + (
         max(np.pi, float(np.max(np.abs(result.pose[:, i, 2])))),)
     for k, (ax, label) in enumerate(zip(axes, labels, strict=True)):
-        ax.plot(result.time, result.posture_error[:, i, k], color=_color(k))
         ax.set_ylabel(label)
-        _panel_aids(ax, result.time, result.posture_error[:, i, k], scales[k], n,
-                    ("m", "m", "rad")[k], _color(k), round_off, inset)
+        _panel(ax, result.time, result.posture_error[:, i, k], scales[k], n,
+               ("m", "m", "rad")[k], _color(k), round_off, inset)
     axes[-1].set_xlabel("time [s]")
     if title:
         axes[0].set_title(title)
@@ -216,10 +219,8 @@ def plot_velocity_errors(result: SimulationResult, robot: str | None = None,
         scales = (float(np.max(np.abs(result.wheel_reference[:, i]))),) * 2
     n = _n_steps(result)
     for k, (ax, label) in enumerate(zip(axes, labels, strict=True)):
-        ax.plot(result.time, data[:, k], color=_color(k))
         ax.set_ylabel(label)
-        _panel_aids(ax, result.time, data[:, k], scales[k], n, units[k], _color(k), round_off,
-                    inset)
+        _panel(ax, result.time, data[:, k], scales[k], n, units[k], _color(k), round_off, inset)
     axes[-1].set_xlabel("time [s]")
     if title:
         axes[0].set_title(title)
