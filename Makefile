@@ -45,7 +45,13 @@ notebooks: $(STAMP)
 # re-executed notebooks write their figures there, not into figures/). pytest exits 5 when it
 # collected no test; that is a failure here, said out loud. Both run on $(TEST_JOBS) workers
 # (pytest-xdist; --dist loadfile keeps a test file, and a notebook's cells, on one worker).
+# PORTABLE=1 runs the nbval part under the portable dispatch profile of
+# scripts/check_portability.py (numpy without its widest SIMD paths, numba for a generic CPU,
+# a fresh numba cache): the notebooks' committed outputs must not depend on the CPU either.
+# (tests/test_portability.py, in every `make test`, re-runs part of the figures batch so.)
 TEST_JOBS ?= 2
+PORTABLE ?=
+PROFILE_CMD := $(if $(filter 1 yes true,$(PORTABLE)),$(PY) scripts/check_portability.py --exec,)
 test: $(STAMP)
 	@$(PY) -m ruff check formation_lib tests benchmarks scripts notebooks || exit 1
 	@$(VENV)/bin/lint-imports --no-cache || exit 1
@@ -53,7 +59,7 @@ test: $(STAMP)
 	if [ $$rc -eq 5 ]; then echo "ERROR: pytest collected no tests (exit 5)"; exit 1; fi; \
 	[ $$rc -eq 0 ] || exit $$rc
 	@tmp="$$(mktemp -d)"; mkdir -p "$$tmp/notebooks"; cp notebooks/*.ipynb "$$tmp/notebooks/"; \
-	FORMATION_LIB_COMPILE_NOTICE=0 $(PY) -m pytest --nbval -n $(TEST_JOBS) --dist loadfile \
+	FORMATION_LIB_COMPILE_NOTICE=0 $(PROFILE_CMD) $(PY) -m pytest --nbval -n $(TEST_JOBS) --dist loadfile \
 	  -p no:cacheprovider -c pyproject.toml --rootdir "$$tmp" \
 	  --nbval-sanitize-with tests/nbval_sanitize.cfg "$$tmp/notebooks"; rc=$$?; \
 	rm -rf "$$tmp"; \

@@ -25,6 +25,8 @@ wrote the file (REPRODUCTION.md reports files older than the code), not what the
 Usage: ``python scripts/check_portability.py [--root CHECKOUT] [--runs NAME ...] [--keep DIR]``;
 prints the changed files and exits 1 if there are any. ``--python`` runs the batch with another
 interpreter (e.g. to check another checkout with its own environment).
+``python scripts/check_portability.py --exec CMD ...`` runs any command under the profile (with
+a fresh numba cache): ``make test PORTABLE=1`` runs nbval that way.
 """
 
 from __future__ import annotations
@@ -48,6 +50,15 @@ SUBSET = ("single_no_initial_error", "formation_no_initial_error", "pdc_design")
 trajectories on the vectorised kernel, the paper-literal verdict). ``single_initial_error`` and
 ``formation_initial_error`` add the same code paths at 2-3 times the cost (the latter compares
 the three readings: six more runs)."""
+
+
+_WARM_UP = """
+from formation_lib.studies import experiments
+experiments.single_robot_run(t_final=0.01)
+experiments.pdc_design_study(t_final=0.05)
+"""
+"""Compiles the scalar kernel (one robot, the formation) and the vectorised one (the PDC study's
+eight trajectories) into the fresh numba cache; the designs it needs are cached for the batch."""
 
 
 def dispatch_profile() -> dict[str, str]:
@@ -90,7 +101,8 @@ def run(root: Path, runs=SUBSET, *, python: str = sys.executable, keep: Path | N
         jobs: int = 2, timeout: float = 1800.0) -> tuple[list[str], float, str]:
     """Execute ``runs`` of ``root``'s batch under the profile in a temporary checkout.
 
-    Returns the changed files (relative to ``figures/``), the wall time [s] and the batch's log.
+    Returns the changed files (relative to ``figures/``), the wall time [s] (warm-up and batch)
+    and the batch's log.
     """
     work = Path(tempfile.mkdtemp(prefix="portability-")) if keep is None else Path(keep)
     work.mkdir(parents=True, exist_ok=True)
@@ -101,9 +113,15 @@ def run(root: Path, runs=SUBSET, *, python: str = sys.executable, keep: Path | N
         env = dict(os.environ, **dispatch_profile(),
                    NUMBA_CACHE_DIR=str(work / "numba"),
                    FORMATION_LIB_CACHE_DIR=str(work / "cache"), MPLBACKEND="Agg")
+        t0 = time.perf_counter()
+        # compile the kernels once, in one process, before the batch's parallel kernels start
+        # (each would compile them itself into the fresh cache, at the same time)
+        warm = subprocess.run([python, "-c", _WARM_UP], env=env, capture_output=True,
+                              text=True, timeout=timeout)
+        if warm.returncode != 0:
+            raise RuntimeError(f"the warm-up failed under {dispatch_profile()}:\n{warm.stderr}")
         cmd = [python, str(root / "scripts" / "figures_batch.py"), "--root", str(checkout),
                "--no-report", "--jobs", str(jobs), "--only", *runs]
-        t0 = time.perf_counter()
         proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
         seconds = time.perf_counter() - t0
         log = proc.stdout + proc.stderr
@@ -116,7 +134,24 @@ def run(root: Path, runs=SUBSET, *, python: str = sys.executable, keep: Path | N
             shutil.rmtree(work, ignore_errors=True)
 
 
+def run_under_profile(cmd: list[str]) -> int:
+    """Run ``cmd`` under the profile with a fresh numba cache (removed afterwards); its status.
+
+    ``make test PORTABLE=1`` runs the nbval part of the tests through this.
+    """
+    with tempfile.TemporaryDirectory(prefix="portability-numba-") as cache:
+        env = dict(os.environ, **dispatch_profile(), NUMBA_CACHE_DIR=cache)
+        print(f"dispatch profile: {json.dumps(dispatch_profile())}, fresh NUMBA_CACHE_DIR",
+              flush=True)
+        return subprocess.run(cmd, env=env).returncode
+
+
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["--exec"]:
+        if len(argv) < 2:
+            raise SystemExit("--exec needs a command: --exec CMD [ARG ...]")
+        return run_under_profile(argv[1:])
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--root", type=Path, default=ROOT, help="checkout to check")
     parser.add_argument("--runs", nargs="*", default=list(SUBSET), help="batch runs")

@@ -662,10 +662,10 @@ def main(argv: list[str] | None = None) -> int:
         atomic_write_text(paths.times, json.dumps({**known, **durations}, indent=1,
                                                   sort_keys=True) + "\n")
         shown = paths.report.relative_to(root) if not args.no_report else None
-        print(f"published {len(new)} new files into {paths.figures}"
+        print(f"make figures: {len(runs)} runs in {time.perf_counter() - started:.1f} s; "
+              f"published {len(new)} new files into {paths.figures}"
               + (f" and {shown}" if shown else "")
               + f" ({time.perf_counter() - t_pub:.2f} s)")
-        print(f"make figures: {len(runs)} runs in {time.perf_counter() - started:.1f} s")
         return 0
     finally:
         try:
