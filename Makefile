@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.formation_lib-env
 
-.PHONY: all figures studies notebooks test test-fast test-browser lint lab run lock bench venv clean-venv FORCE
+.PHONY: all figures studies designs notebooks test test-fast test-browser lint lab run lock bench venv clean-venv FORCE
 
 all: test
 
@@ -35,6 +35,12 @@ figures: $(STAMP)
 # The beyond-the-paper studies that take minutes (100 x 100 basin maps); figures into figures/.
 studies: $(STAMP)
 	$(PY) scripts/figures_batch.py --batch studies --no-report
+
+# Solve the default certified designs once and store them, rounded and re-checked, as data
+# (formation_lib/control/designs/*.json, read by every default run instead of a solve); run after
+# a change to the LMIs, the default spec or the solver, then commit and `make figures notebooks`.
+designs: $(STAMP)
+	$(PY) scripts/make_designs.py
 
 # Re-execute the committed notebooks in place with their default parameters (refreshes the
 # outputs that nbval compares); timing metadata is stripped so the files are reproducible.

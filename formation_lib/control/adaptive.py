@@ -8,7 +8,8 @@ notebooks' ``resolve_controller`` call. Given the design request (a :class:`PdcS
 
 1. **Region.** It must contain every robot's ``(v_r, w_r)`` over the run (leader and followers,
    transients included). Candidates, in order: the requested region when it covers them (so the
-   cached default design is reused); the region the library used before (``v_r`` widened to
+   stored default design, :mod:`formation_lib.control.stored`, is used); the region the
+   library used before (``v_r`` widened to
    cover the default's and the run's, ``w_r`` the run's), so every scenario that had a design
    keeps it; and the tight region (the run's ranges only), whose smaller polytope certifies
    faster rates. Ranges narrower than :data:`VELOCITY_TOL` are one value (a premise interval of
@@ -17,7 +18,9 @@ notebooks' ``resolve_controller`` call. Given the design request (a :class:`PdcS
    the LMIs to 1e-3 1/s; Kanayama-LMI maximises it over its gain grid up to ``alpha_max``.
 3. **Initial condition (19).** Imposed at every robot's start (zero starts dropped: (19) is
    vacuous there). The requested design itself (its own (19) point, the paper's
-   ``(0, -0.5, 0)``) is kept when it reaches the requested rate and already covers the starts.
+   ``(0, -0.5, 0)``) is kept when it reaches the requested rate and already covers the starts;
+   when that request is the committed default (:func:`~formation_lib.control.stored.
+   stored_design`), it is read from its file and no LMI is solved.
    When no design certifies the starts (outside the box, or no ellipsoid satisfying (18)-(21)
    contains them), the design is made without (19) and its status says "not certified from this
    initial error".
@@ -40,6 +43,7 @@ from formation_lib.control.conditions import VELOCITY_TOL, Region, input_bound
 from formation_lib.control.kanayama_lmi import KanayamaLmiSpec, design_kanayama_lmi
 from formation_lib.control.lmi import LmiError, LmiInfeasibleError
 from formation_lib.control.pdc import PdcSpec, _pdc_problem, design_pdc, pdc_rules
+from formation_lib.control.stored import stored_design
 
 __all__ = ["VelocityRange", "reference_velocities", "candidate_regions", "certified_design",
            "ALPHA_TOL"]
@@ -218,9 +222,11 @@ def _certified(spec, points: tuple, all_points: tuple, velocities: VelocityRange
             # every design the library made before this module (not on the tight region, which
             # is new; not for Kanayama-LMI, which has no requested rate to reach)
             own_spec = dataclasses.replace(spec, region=region)
-            own = None
-            # one feasibility solve first: a failing design_pdc would diagnose (3 more problems)
-            if _feasible_at(own_spec, requested):
+            # the committed design when the request is the stored one (no solver call at all);
+            # otherwise one feasibility solve first: a failing design_pdc would diagnose (3
+            # more problems)
+            own = stored_design(own_spec)
+            if own is None and _feasible_at(own_spec, requested):
                 try:
                     own = design_pdc(own_spec)
                 except LmiError:

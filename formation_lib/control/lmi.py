@@ -52,6 +52,8 @@ __all__ = [
     "BlockMargin",
     "LmiSolution",
     "LmiProblem",
+    "recheck_blocks",
+    "require_right_signs",
     "solver_version",
 ]
 
@@ -232,6 +234,46 @@ def _margin(block: Block, matrix: np.ndarray) -> BlockMargin:
     matrix = np.asarray(matrix, dtype=float)
     return BlockMargin(block, block_margin(block, matrix),
                        float(np.max(np.abs(np.linalg.eigvalsh(_sym(matrix))))))
+
+
+def recheck_blocks(build: BlockBuilder, X: np.ndarray, F: Sequence[np.ndarray], alpha: float,
+                   omit: Sequence[str] = ()) -> tuple[BlockMargin, ...]:
+    """Recompute every block of ``build`` from ``X`` and the gains ``F_m`` with numpy only.
+
+    What :meth:`LmiProblem.recheck` does, without posing the problem in cvxpy (so a stored
+    design, :mod:`formation_lib.control.stored`, is verified without importing it). ``M_m`` is
+    rebuilt as ``F_m X``, so the check is on the gains the controller uses; ``X > 0`` is
+    included as family ``"X > 0"``; families in ``omit`` are left out.
+    """
+    X = _sym(np.asarray(X, dtype=float))
+    M = [np.asarray(f, dtype=float) @ X for f in F]
+    out = [_margin(Block("X > 0", sense=">0"), X)]
+    for b, g in build(X, M, float(alpha), bmat):
+        if b.family not in omit:
+            out.append(_margin(b, g))
+    return tuple(out)
+
+
+def sign_is_certain(bm: BlockMargin) -> bool:
+    """Whether a recomputed margin is positive beyond round-off.
+
+    A margin at round-off level is no evidence of the sign: it must exceed 256 eps of the
+    block's scale (the imposed strictness margin, 1e-5 by default, is far above this).
+    """
+    return bool(bm.margin > 256 * np.finfo(float).eps * max(1.0, bm.scale))
+
+
+def require_right_signs(margins: Sequence[BlockMargin], context: str,
+                        status: str | None = None,
+                        error: type[LmiError] | None = None) -> None:
+    """Raise ``error`` (default :class:`CertificateError`) naming the first block whose margin
+    is not positive beyond round-off (:func:`sign_is_certain`); ``context`` ends the message."""
+    for bm in margins:
+        if not sign_is_certain(bm):
+            raise (error or CertificateError)(
+                f"recomputed block {bm.block.describe()} has the wrong sign "
+                f"(margin {bm.margin:.3e}; needs > 0) {context}",
+                family=bm.block.family, rules=bm.block.rules, status=status)
 
 
 class LmiProblem:
@@ -432,14 +474,7 @@ class LmiProblem:
         P = _sym(np.linalg.inv(X))
         F = tuple(m @ P for m in M)
         margins = self.recheck(X, F, alpha)
-        for bm in margins:
-            # a margin at round-off level is no evidence of the sign: demand a few hundred eps
-            # of the block's scale (the imposed margin is 1e-5, far above this)
-            if not bm.margin > 256 * np.finfo(float).eps * max(1.0, bm.scale):
-                raise CertificateError(
-                    f"recomputed block {bm.block.describe()} has the wrong sign "
-                    f"(margin {bm.margin:.3e}; needs > 0) although {used} reported {status}",
-                    family=bm.block.family, rules=bm.block.rules, status=status)
+        require_right_signs(margins, f"although {used} reported {status}", status=status)
         return LmiSolution(X=X, P=P, M=tuple(M), F=F, alpha=float(alpha), solver=used,
                            solver_version=solver_version(used), status=status,
                            solve_time=elapsed, margins=margins)
@@ -451,14 +486,7 @@ class LmiProblem:
         ``M_m`` is rebuilt as ``F_m X``, so the check is on the gains the controller uses.
         ``X > 0`` is included as family ``"X > 0"``.
         """
-        X = _sym(np.asarray(X, dtype=float))
-        M = [np.asarray(f, dtype=float) @ X for f in F]
-        pos = Block("X > 0", sense=">0")
-        out = [_margin(pos, X)]
-        for b, g in self.build(X, M, float(alpha), bmat):
-            if b.family not in self.omit:
-                out.append(_margin(b, g))
-        return tuple(out)
+        return recheck_blocks(self.build, X, F, alpha, self.omit)
 
     def max_uniform_margin(self, alpha: float, cap: float = 1.0) -> tuple[float, str]:
         """Largest ``t <= cap`` with every block ``<= -t I`` (``>= t I``) and ``trace X = 1``.

@@ -262,6 +262,10 @@ class PdcDesign(_LevelSet):
         [s], cvxpy call including canonicalisation.
     margins : tuple of BlockMargin
         Every LMI block recomputed with numpy (positive = right sign).
+    source : str
+        ``"solved"`` (this session's solve) or where a stored design was read from
+        (:mod:`formation_lib.control.stored`: ``P`` and ``F`` are then the file's rounded
+        values, ``X = P^-1``, the margins recomputed on loading).
     """
 
     spec: PdcSpec
@@ -276,6 +280,7 @@ class PdcDesign(_LevelSet):
     status: str
     solve_time: float
     margins: tuple[BlockMargin, ...]
+    source: str = "solved"
 
     design_name = "pdc"
 
@@ -290,6 +295,15 @@ class PdcDesign(_LevelSet):
 
 
 def _pdc_problem(spec: PdcSpec, rules: SectorRules, mu: float | None) -> LmiProblem:
+    return LmiProblem(3, [(2, 3)] * rules.n_rules, _pdc_builder(spec, rules, mu),
+                      objective=_volume_objective(spec.gain_penalty), margin=spec.margin,
+                      solver=spec.solver, fallback_solver=spec.fallback_solver)
+
+
+def _pdc_builder(spec: PdcSpec, rules: SectorRules, mu: float | None):
+    """The numpy block builder of the PDC LMIs (18)-(21) (:data:`~formation_lib.control.lmi.
+    BlockBuilder`): posed in cvxpy by :func:`_pdc_problem`, re-checked alone for a stored
+    design (:mod:`formation_lib.control.stored`)."""
     A, B = _pdc_vertices(rules)
     wheel = _wheel_rows(spec.robot.L)
 
@@ -306,9 +320,7 @@ def _pdc_problem(spec: PdcSpec, rules: SectorRules, mu: float | None) -> LmiProb
         out += _region_blocks(X, spec.region, bmat)
         return out
 
-    return LmiProblem(3, [(2, 3)] * rules.n_rules, build,
-                      objective=_volume_objective(spec.gain_penalty), margin=spec.margin,
-                      solver=spec.solver, fallback_solver=spec.fallback_solver)
+    return build
 
 
 @functools.lru_cache(maxsize=64)
