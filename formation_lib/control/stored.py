@@ -56,7 +56,7 @@ from formation_lib.robot.params import RobotParams
 
 __all__ = ["DESIGNS_DIR", "SIGNIFICANT_DIGITS", "FORMAT", "StoredDesignError", "load_design",
            "stored_designs", "stored_design", "design_payload", "write_design",
-           "round_significant", "DesignAgreement", "agreement"]
+           "round_significant", "DesignAgreement", "agreement", "stored_and_fresh"]
 
 DESIGNS_DIR = Path(__file__).resolve().parent / "designs"
 """Folder of the committed designs (``*.json``, package data)."""
@@ -317,10 +317,12 @@ def write_design(design: PdcDesign, path: str | Path, digits: int = SIGNIFICANT_
 # --- the stored design beside a fresh solve (notebooks/pdc_design.ipynb) --------------------------
 
 
-AGREEMENT_BOUND = 1e-4
+AGREEMENT_BOUND = 1e-3
 """Bound on the stored-vs-fresh difference [relative to the largest entry]: solves on different
-BLAS kernels differ by ~6e-6 in ``P`` (issue 17), rounding adds 5e-7; 1e-4 leaves a factor of
-15 so that the printed verdict is the same on every machine."""
+BLAS kernels differ by 6.0e-6 in ``P`` and 1.5e-5 in ``F`` (measured: the default OpenBLAS
+kernel against ``OPENBLAS_CORETYPE=Sandybridge``), rounding adds 5e-7; 1e-3 leaves a factor of
+about 70 for other machines, so that the printed verdict is the same on every one, and still
+says that the gains agree to three digits."""
 
 
 @dataclass(frozen=True)
@@ -358,7 +360,7 @@ class DesignAgreement:
             return f"< {self.bound:.0e}" if x < self.bound else f">= {self.bound:.0e} (DIFFERS)"
         fresh_ok = all(bm.margin > 0 for bm in self.fresh_margins)
         return "\n".join([
-            f"stored design ({self.source}) beside a fresh solve of the same spec:",
+            "the stored design beside a fresh solve of the same spec on this machine:",
             f"  P: max |stored - fresh| / max |fresh| {within(self.P_difference)}",
             f"  F: max |stored - fresh| / max |fresh| {within(self.F_difference)}",
             f"  decay rate: {'the same' if self.alpha_equal else 'DIFFERENT'}; fresh solve's "
@@ -376,3 +378,35 @@ def agreement(stored: PdcDesign, fresh: PdcDesign) -> DesignAgreement:
                            F_difference=rel(stored.F, fresh.F),
                            alpha_equal=stored.alpha == fresh.alpha,
                            fresh_margins=fresh.margins, source=stored.source)
+
+
+def stored_and_fresh(design) -> str:
+    """The stored design (file, rounding, solver and versions, ``P``) beside a fresh solve of its
+    spec on this machine (``design_pdc``, cvxpy imported here), their agreement as a bound.
+
+    For a design that was not read from a file (another spec, or Kanayama-LMI), one line saying
+    so: it was solved in this session.
+    """
+    if not isinstance(design, PdcDesign) or not design.source.startswith("stored"):
+        return (f"design solved in this session ({getattr(design, 'design_name', '?')}): no "
+                f"stored design has this spec (stored: the default PdcSpec(), `make designs`)")
+    from formation_lib.control.pdc import design_pdc
+
+    name = design.source.rpartition("/")[2]
+    meta = json.loads((DESIGNS_DIR / name).read_text())
+    r, packages = meta["rounding"], meta["packages"]
+    rows = "\n".join("    [" + ", ".join(f"{v:.{r['significant_digits']}g}" for v in row) + "]"
+                     for row in design.P)
+    fresh = design_pdc(design.spec)
+    return "\n".join([
+        f"stored design: formation_lib/control/designs/{name} (written by `make designs`)",
+        f"  solved with {design.solver} {design.solver_version} (status {design.status}) "
+        f"through cvxpy {packages['cvxpy']}, numpy {packages['numpy']}",
+        f"  P and F stored to {r['significant_digits']} significant digits, every LMI block "
+        f"re-checked on the rounded values when loaded: rounding moved a block by at most "
+        f"{r['largest_block_change_2norm']:.1e}, the smallest margin is "
+        f"{r['smallest_margin_rounded']:.1e} (imposed {r['imposed_margin']:g})",
+        "  P (stored) =",
+        rows,
+        str(agreement(design, fresh)),
+    ])
