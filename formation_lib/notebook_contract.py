@@ -168,15 +168,21 @@ def parse_assignments(source: str) -> dict[str, NotebookParameter]:
     return out
 
 
-def declared_parameters(notebook: str | os.PathLike) -> dict[str, NotebookParameter]:
+def declared_parameters(notebook: str | os.PathLike, *, papermill: bool = True
+                        ) -> dict[str, NotebookParameter]:
     """The parameters a notebook declares, with defaults and comments.
 
     Names come from ``papermill.inspect_notebook`` (what papermill itself sees); defaults are
     read from the cell as Python literals (papermill gives only their source text), comments
-    as written (units in ``[...]``, accepted values quoted).
+    as written (units in ``[...]``, accepted values quoted). ``papermill=False`` reads the
+    cell alone, without that cross-check: inside a notebook's kernel, where importing papermill
+    (nbformat, jsonschema and the grammars it compiles at import) would cost seconds of every
+    run; the run command and the tests, which import papermill anyway, keep the cross-check.
     """
     path = find_notebook(notebook)
     assigned = parse_assignments(_parameters_cell(json.loads(path.read_text())))
+    if not papermill:
+        return assigned
     try:
         import papermill as pm
     except ImportError:  # the contract still holds without the notebooks extra
@@ -297,7 +303,7 @@ def check_namespace(namespace: Mapping[str, object], notebook: str) -> None:
     declared ones (``run_name``, ``figure_names``, strings for lists) as
     :func:`check_parameters` does.
     """
-    declared = declared_parameters(notebook)
+    declared = declared_parameters(notebook, papermill=False)  # in the kernel: no papermill
     injected = _injected_names(namespace) or {}
     check_parameters(notebook, injected, declared=declared)
     current = {n: namespace[n] for n in declared if n in namespace}

@@ -97,7 +97,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from formation_lib._array import is_real
 from formation_lib._compiled import FOLLOW, CompiledReference
@@ -387,6 +386,10 @@ class _HeadingFlow:
             t0 = self._ends[-1] if self._ends else 0.0
             y0 = self._pieces[-1](t0) if self._pieces else self._theta0
             t1 = max(t, t0 + self._chunk)
+            # imported here: scipy.integrate costs ~1 s of import that a single-robot run (which
+            # imports this module through the plotting helpers) never needs
+            from scipy.integrate import solve_ivp
+
             sol = solve_ivp(self._rate, (t0, t1), y0, method="DOP853", rtol=self._tol,
                             atol=self._tol, dense_output=True)
             if not sol.success:
