@@ -10,8 +10,13 @@ difference between machines cannot reach a committed figure (issue 17, item 1).
 Run it after a change to the LMIs, the default spec or the solver; commit the file, then
 ``make figures`` and ``make notebooks``. The disk cache is bypassed: the design is solved here.
 
-Usage: ``python scripts/make_designs.py [--check]`` (``--check``: solve and compare with the
-committed file, write nothing; exit status 1 when they disagree beyond the agreement bound).
+A committed file that loads (every block re-checked), holds the same spec and agrees with this
+machine's fresh solve within :data:`formation_lib.control.stored.AGREEMENT_BOUND` is kept as it
+is (another machine's solve differs from it by BLAS round-off only): so ``make designs`` on a
+fresh clone changes nothing unless the design itself changed. ``--force`` rewrites regardless.
+
+Usage: ``python scripts/make_designs.py [--check | --force]`` (``--check``: solve and compare
+with the committed file, write nothing; exit status 1 when they disagree beyond the bound).
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ os.environ.pop("FORMATION_LIB_CACHE_DIR", None)  # solve here, never read a cach
 from formation_lib.control.pdc import PdcSpec, design_pdc  # noqa: E402
 from formation_lib.control.stored import (  # noqa: E402
     DESIGNS_DIR,
+    StoredDesignError,
     agreement,
     load_design,
     write_design,
@@ -36,17 +42,31 @@ TARGETS = {"pdc_default.json": PdcSpec()}
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--check", action="store_true",
-                        help="compare a fresh solve with the committed files; write nothing")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--check", action="store_true",
+                      help="compare a fresh solve with the committed files; write nothing")
+    mode.add_argument("--force", action="store_true",
+                      help="rewrite the files even when they agree with the fresh solve")
     args = parser.parse_args(argv)
     status = 0
     for name, spec in TARGETS.items():
         path = DESIGNS_DIR / name
         fresh = design_pdc.__wrapped__(spec)  # uncached: a solve of this session
+        try:
+            committed = load_design(path)
+            result = agreement(committed, fresh) if committed.spec == spec else None
+        except (OSError, StoredDesignError) as exc:
+            if args.check:
+                raise
+            print(f"{name}: rewriting ({exc})")
+            result = None
         if args.check:
-            result = agreement(load_design(path), fresh)
             print(f"{name}:\n{result}")
-            status |= 0 if result.agree else 1
+            status |= 0 if result is not None and result.agree else 1
+            continue
+        if result is not None and result.agree and not args.force:
+            print(f"{name}: kept (it loads, has this spec and agrees with this machine's "
+                  f"solve; --force rewrites it)")
             continue
         payload = write_design(fresh, path)
         r = payload["rounding"]

@@ -13,6 +13,7 @@ from formation_lib.control.factory import make_controller
 from formation_lib.control.kanayama import Kanayama
 from formation_lib.control.kanayama_lmi import CertifiedKanayama
 from formation_lib.control.pdc import PdcSpec, _pdc_problem, design_pdc, pdc_rules
+from formation_lib.control.stored import stored_design
 from formation_lib.reference.curves import ReferenceState, circle
 from formation_lib.studies import experiments
 
@@ -46,8 +47,8 @@ def test_velocity_tolerance_keeps_the_certificate():
 
 def test_default_controllers_unchanged_and_printable():
     pdc = make_controller("pdc")
-    # the default design, as before this module (same spec, same certificate)
-    assert pdc.design.spec == PdcSpec() and np.array_equal(pdc.design.P, design_pdc().P)
+    # the default design: the committed one (same spec, certificate re-checked on loading)
+    assert pdc.design.spec == PdcSpec() and pdc.design is stored_design(PdcSpec())
     text = str(pdc.certification)
     assert text.startswith("certification (pdc): certified from this initial error")
     assert "requested 0.15 1/s, certified 0.15 1/s" in text
