@@ -168,3 +168,27 @@ def test_no_default_run_of_make_figures_calls_the_solver(tmp_path):
                  "single_initial_error", "formation_no_initial_error", "formation_initial_error",
                  "paper_like_formation_initial_error"):
         assert name in ran
+
+
+_IMPORTS = textwrap.dedent('''
+    import json, sys
+    cells = [c for c in json.load(open("notebooks/single_robot.ipynb"))["cells"]
+             if c["cell_type"] == "code"]
+    namespace = {"__name__": "__main__"}
+    exec("".join(cells[0]["source"]), namespace)
+    namespace.update(t_final=1.0, output_dir=sys.argv[1], figure_names={})
+    exec("".join(cells[1]["source"]), namespace)  # imports, design, simulation
+    heavy = ("cvxpy", "papermill", "nbformat", "jsonschema", "scipy.integrate")
+    print("imported:", *(m for m in heavy if m in sys.modules))
+''')
+
+
+def test_default_single_robot_run_imports_no_solver_nor_papermill(tmp_path):
+    # issue 17 item 4: a quick default run; each of these cost the kernel seconds of import
+    # (cvxpy ~2 s, papermill's nbformat/jsonschema grammars ~1.5 s, scipy.integrate ~0.5 s)
+    env = {k: v for k, v in os.environ.items() if k != "FORMATION_LIB_CACHE_DIR"}
+    env.update(MPLBACKEND="Agg", FORMATION_LIB_COMPILE_NOTICE="0")
+    proc = subprocess.run([sys.executable, "-c", _IMPORTS, str(tmp_path)], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.splitlines()[-1] == "imported:"
