@@ -2,9 +2,9 @@
 
 ``cvxpy`` costs ~2 s of import (half of a notebook kernel's start-up); a run whose LMI designs come
 from the stored designs (:mod:`formation_lib.control.stored`, every default run) or the opt-in
-disk cache (:mod:`formation_lib.diskcache`) never solves an LMI, so it need not pay it. ``from formation_lib._lazy import cvxpy as cp`` gives an object whose attributes are
-cvxpy's, imported
-at the first attribute access.
+disk cache (:mod:`formation_lib.diskcache`) never solves an LMI, so it need not pay it.
+``from formation_lib._lazy import cvxpy as cp`` gives an object whose attributes are cvxpy's,
+imported at the first attribute access.
 """
 
 from __future__ import annotations

@@ -93,7 +93,9 @@ def make_controller(name: str, *, reference=None, t_final: float | None = None,
         For the LMI designs: the robots' starts, checked against the certificate and imposed as
         LMI (19) when needed; default the spec's (the paper's ``(0, -0.5, 0)``); None: no (19).
 
-    The LMI designs adapt (:func:`formation_lib.control.adaptive.certified_design`): the
+    The default ``"pdc"`` design is read from its committed file, re-checked with numpy and
+    without a solver call (:mod:`formation_lib.control.stored`); the LMI designs adapt
+    (:func:`formation_lib.control.adaptive.certified_design`): the
     decay rate is the largest certifiable up to the requested ``alpha``, and starts that no
     design certifies give a design without (19) whose ``controller.certification`` says "not
     certified from this initial error". ``print(controller.certification)`` shows the status.

@@ -328,6 +328,10 @@ def _pdc_builder(spec: PdcSpec, rules: SectorRules, mu: float | None):
 def design_pdc(spec: PdcSpec = PdcSpec()) -> PdcDesign:
     """Solve and certify the T-S PDC design of reading 3 (cached per ``spec``).
 
+    This always solves (cvxpy). The default runs do not call it for the default spec: they read
+    the committed design (:func:`formation_lib.control.stored.stored_design`, written by
+    ``make designs`` from this function's result), whose digits do not depend on the machine.
+
     Parameters
     ----------
     spec : PdcSpec
