@@ -104,7 +104,7 @@ bench: $(STAMP)
 lock:
 	@if [ -x $(VENV)/bin/uv ]; then UV=$(VENV)/bin/uv; else \
 	  $(PYTHON) -m venv /tmp/formation_lib-uv && /tmp/formation_lib-uv/bin/pip install --quiet uv && UV=/tmp/formation_lib-uv/bin/uv; fi; \
-	$$UV pip compile --quiet pyproject.toml --extra notebooks --extra sweep --extra dev --generate-hashes --universal \
+	$$UV pip compile --quiet pyproject.toml --extra notebooks --extra sweep --extra docs --extra dev --generate-hashes --universal \
 	  --python-version 3.11 --no-header -o environment.lock
 
 clean-venv:
