@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.formation_lib-env
 
-.PHONY: all figures studies notebooks test test-fast test-browser lint lab run lock bench venv clean-venv FORCE
+.PHONY: all figures studies notebooks test test-fast test-browser docs lint lab run lock bench venv clean-venv FORCE
 
 all: test
 
@@ -92,9 +92,20 @@ run: $(STAMP)
 	else $(PY) -m formation_lib $(or $(ARGS),--list); fi
 
 # JupyterLab in headless Chromium (chromium and chromium-driver from the distribution; .ci/run
-# installs them): explore.ipynb's widgets, single_robot.ipynb runs clean, git status unchanged.
+# installs them): explore.ipynb's widgets, single_robot.ipynb runs clean, git status unchanged;
+# and the docs site built by `make docs` (gallery images, search, a notebook page, API links).
 test-browser: $(STAMP)
 	FORMATION_LIB_BROWSER=1 MPLBACKEND=Agg $(PY) -m pytest tests/browser -p no:cacheprovider -q
+
+# The documentation site (docs/, Sphinx with the pydata theme, numpydoc, myst-nb) into
+# build/docs/html/: static files that open from file://, search included. Warnings are errors
+# and every cross-reference must resolve (nitpicky); the notebooks are rendered with their
+# committed outputs, never executed. Offline: nothing is fetched while building.
+DOCS_OUT := build/docs
+docs: $(STAMP)
+	MPLBACKEND=Agg FORMATION_LIB_COMPILE_NOTICE=0 $(PY) -m sphinx -b html -W --keep-going -n -q \
+	  -d $(DOCS_OUT)/doctrees docs $(DOCS_OUT)/html
+	@echo "== the site: file://$(CURDIR)/$(DOCS_OUT)/html/index.html"
 
 bench: $(STAMP)
 	$(PY) benchmarks/run.py

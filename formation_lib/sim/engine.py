@@ -41,11 +41,9 @@ Why this design
   (the difference is RK4's ``O(dt^4)`` global error on a mode of about 2 rad/s, ~1e-12 rad at
   1 ms).
 * **Kinematic laws**: :class:`~formation_lib.control.kanayama.Kanayama` (one row of gains, or one
-per
-  robot), :class:`~formation_lib.control.pdc.PdcController` and
+  per robot), :class:`~formation_lib.control.pdc.PdcController` and
   :class:`~formation_lib.control.literal.LiteralPdcController` (their rule boxes and gains are
-  copied into
-  arrays; memberships are the same clipped products as
+  copied into arrays; memberships are the same clipped products as
   :class:`~formation_lib.control.fuzzy.SectorRules`).
 * **What is stored is what is asked**: recorded channels are separate arrays, allocated only when
   requested, every ``record_every``-th step; ``record="metrics"`` keeps 12 numbers per robot,
