@@ -101,3 +101,9 @@ if not (_MATHJAX / "MathJax.js").is_file():
                     dirs_exist_ok=True)
 html_static_path.append(str(_MATHJAX.parent))
 mathjax_path = "mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full"
+# the package ships MathJax's STIX-Web fonts only (not the TeX ones MathJax 2 prefers)
+mathjax2_config = {
+    "HTML-CSS": {"availableFonts": ["STIX-Web"], "preferredFont": "STIX-Web",
+                 "webFont": "STIX-Web", "imageFont": None},
+    "SVG": {"font": "STIX-Web"},
+}

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import ast
 import importlib.util
+import inspect
 import json
 import re
 import shutil
@@ -275,8 +276,9 @@ def _symbols(names: list[str]) -> str:
     return ", ".join(f":py:obj:`~{n}`" if n.count(".") > 1 else f":py:obj:`{n}`" for n in names)
 
 
-def _tests(refs: list[str]) -> str:
-    return ", ".join(f"``{r}``" for r in refs)
+def _tests(refs: list[str]) -> list[str]:
+    """A nested bullet list of test references (each on its own line: they are long)."""
+    return ["", *(f"  - ``{r}``" for r in refs), ""] if refs else [" - (a wording fix)"]
 
 
 def _rst_text(text: str) -> str:
@@ -302,15 +304,10 @@ def equations_rst() -> str:
         "equation number of the paper has no entry, or an entry names a symbol or a test that "
         "does not exist.",
         "",
-        ".. list-table::",
-        "   :header-rows: 1",
-        "   :widths: 8 32 32 28",
-        "   :class: equation-map",
         "",
-        "   * - eq.",
-        "     - what",
-        "     - implemented by",
-        "     - checked by",
+        "Equations",
+        "---------",
+        "",
     ]
     by_number: dict[int, list] = {}
     for erratum in ERRATA:
@@ -318,16 +315,18 @@ def equations_rst() -> str:
             by_number.setdefault(n, []).append(erratum)
     for eq in data["equations"]:
         n = eq["number"]
-        what = _rst_text(eq["what"])
+        title = f"Eq. ({n})"
+        lines += [f".. _eq-{n}:", "", title, "~" * len(title), "",
+                  _rst_text(eq["what"][0].upper() + eq["what"][1:]) + ".", "",
+                  f"- implemented by: {_symbols(eq['implemented'])}"]
         if eq.get("note"):
-            what += " " + _rst_text(" ".join(eq["note"].split()))
+            lines.append(f"- note: {_rst_text(' '.join(eq['note'].split()))}")
         errata = by_number.get(n, [])
         if errata:
-            what += " Errata: " + ", ".join(
-                f":ref:`{_rst_text(e.where)} <erratum-{_slug(e.where)}>`" for e in errata) + "."
-        lines += [f"   * - .. _eq-{n}:", "", f"       ({n})", f"     - {what}",
-                  f"     - {_symbols(eq['implemented'])}", f"     - {_tests(eq['tests'])}"]
-    lines += ["", "Errata", "------", "",
+            lines.append("- errata: " + ", ".join(
+                f":ref:`{_rst_text(e.where)} <erratum-{_slug(e.where)}>`" for e in errata))
+        lines += ["- checked by:", *_tests(eq["tests"]), ""]
+    lines += ["Errata", "------", "",
               "Where the print cannot be right, in the order of the paper "
               "(``formation_lib/analysis/errata.py``; REPRODUCTION.md lists the same).", ""]
     for erratum in ERRATA:
@@ -335,12 +334,14 @@ def equations_rst() -> str:
         tests = [] if erratum.test == "-" else erratum.test.split(", ")
         tests += entry.get("tests", [])
         lines += [f".. _erratum-{_slug(erratum.where)}:", "",
-                  _rst_text(erratum.where), "~" * len(_rst_text(erratum.where)), "",
-                  f":printed: {_rst_text(erratum.printed)}",
-                  f":implemented: {_rst_text(erratum.implemented)}",
-                  f":why: {_rst_text(erratum.why)}",
-                  f":code: {_symbols(entry.get('implemented', [])) or '-'}",
-                  f":checked by: {_tests(tests) or '- (a wording fix)'}", ""]
+                  f"Erratum: {_rst_text(erratum.where)}",
+                  "~" * len(f"Erratum: {_rst_text(erratum.where)}"), "",
+                  f"- printed: {_rst_text(erratum.printed)}",
+                  f"- implemented: {_rst_text(erratum.implemented)}",
+                  f"- why: {_rst_text(erratum.why)}",
+                  f"- code: {_symbols(entry.get('implemented', [])) or '-'}",
+                  "- checked by:" + ("" if tests else " - (a wording fix)"),
+                  *(_tests(tests) if tests else []), ""]
     return "\n".join(lines) + "\n"
 
 
@@ -558,8 +559,9 @@ def plain_docstring(app, what, name, obj, options, lines: list[str]) -> None:
 
 
 def _existing_object(target: str, module: str | None, klass: str | None) -> str | None:
-    """The module of the formation_lib object ``target`` names, read as Python would from the
-    reference's context (``module``, ``klass``), or None when there is no such object."""
+    """The full name of the formation_lib object ``target`` names, read as Python would from
+    the reference's context (``module``, ``klass``), or None when there is no such object. An
+    instance attribute counts when its class assigns it (``self.<name> =``)."""
     candidates = [target]
     if module:
         candidates += [f"{module}.{klass}.{target}" if klass else None, f"{module}.{target}"]
@@ -568,51 +570,66 @@ def _existing_object(target: str, module: str | None, klass: str | None) -> str 
             continue
         parts = dotted.split(".")
         for k in range(len(parts), 0, -1):
-            name = ".".join(parts[:k])
-            mod = sys.modules.get(name)
+            mod = sys.modules.get(".".join(parts[:k]))
             if mod is None:
                 continue
             obj, found = mod, True
-            for attr in parts[k:]:
-                if not hasattr(obj, attr):
-                    found = False
-                    break
-                obj = getattr(obj, attr)
+            for i, attr in enumerate(parts[k:], start=k):
+                if hasattr(obj, attr):
+                    obj = getattr(obj, attr)  # may be None (a setting left unset)
+                    continue
+                last = i == len(parts) - 1
+                found = last and isinstance(obj, type) and _assigns(obj, attr)
+                break
             if found:
-                return name
+                return dotted
             break
     return None
+
+
+def _assigns(cls: type, attr: str) -> bool:
+    try:
+        source = inspect.getsource(cls)
+    except (OSError, TypeError):
+        return False
+    return re.search(rf"\bself\.{re.escape(attr)}\s*(:[^=]+)?=", source) is not None
 
 
 def resolve_reference(app, env, node, contnode):
     """Python references the documented objects do not resolve.
 
     1. A bare or partial name (``design_pdc``, ``LmiProblem.solve``, ``plotting.draw_robot``)
-       resolves to the one documented object whose full name ends with it.
+       resolves to the one documented object of the role's kind whose full name ends with it
+       (a role wrapped across lines, ``LmiProblem. solve``, is read without the space).
     2. A name of an existing formation_lib object that has no entry of its own (a private
-       helper, a constant without a docstring, a type variable in a signature) links to the
-       page of the module that holds it.
+       helper, a constant without a docstring, an instance attribute, a type variable in a
+       signature) links to the nearest documented object that holds it: its class or module.
 
     Anything else (a misspelt or stale name, or several candidates) stays unresolved and fails
     the nitpicky build.
     """
     if node.get("refdomain") != "py":
         return None
-    target = node.get("reftarget", "").lstrip(".~")
+    target = re.sub(r"\.\s+", ".", node.get("reftarget", "")).lstrip(".~")
     if not target:
         return None
     domain = env.domains.python_domain
     kinds = domain.objtypes_for_role(node["reftype"]) or ()
     matches = [name for name, entry in domain.objects.items()
-               if name.endswith("." + target) and entry.objtype in kinds]
+               if (name == target or name.endswith("." + target)) and entry.objtype in kinds]
     if len(matches) == 1:
         return domain.resolve_xref(env, node["refdoc"], app.builder, node["reftype"],
                                    matches[0], node, contnode)
-    module = _existing_object(target, node.get("py:module"), node.get("py:class"))
-    if module and module in domain.modules:
-        entry = domain.modules[module]
-        return make_refnode(app.builder, node["refdoc"], entry.docname, entry.node_id,
-                            contnode, f"{target} (in {module})")
+    full = _existing_object(target, node.get("py:module"), node.get("py:class"))
+    if full is None:
+        return None
+    parts = full.split(".")
+    for k in range(len(parts) - 1, 0, -1):
+        holder = ".".join(parts[:k])
+        entry = domain.objects.get(holder)
+        if entry is not None:
+            return make_refnode(app.builder, node["refdoc"], entry.docname, entry.node_id,
+                                contnode, f"{target} (in {holder})")
     return None
 
 
