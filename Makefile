@@ -101,10 +101,12 @@ test-browser: $(STAMP)
 # build/docs/html/: static files that open from file://, search included. Warnings are errors
 # and every cross-reference must resolve (nitpicky); the notebooks are rendered with their
 # committed outputs, never executed. Offline: nothing is fetched while building.
+# DOCS_JOBS: parallel read and write (auto: one per core).
 DOCS_OUT := build/docs
+DOCS_JOBS ?= auto
 docs: $(STAMP)
 	MPLBACKEND=Agg FORMATION_LIB_COMPILE_NOTICE=0 $(PY) -m sphinx -b html -W --keep-going -n -q \
-	  -d $(DOCS_OUT)/doctrees docs $(DOCS_OUT)/html
+	  -j $(DOCS_JOBS) -d $(DOCS_OUT)/doctrees docs $(DOCS_OUT)/html
 	@echo "== the site: file://$(CURDIR)/$(DOCS_OUT)/html/index.html"
 
 bench: $(STAMP)

@@ -639,4 +639,5 @@ def setup(app: Sphinx) -> dict:
     # before autosummary (priority 500) writes the stubs of the generated api.rst
     app.connect("builder-inited", generate, priority=100)
     app.connect("doctree-read", label_cells)
-    return {"parallel_read_safe": False, "parallel_write_safe": True}
+    # the cell labels go into the standard domain under their docname: merged like any label
+    return {"parallel_read_safe": True, "parallel_write_safe": True}
