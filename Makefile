@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.formation_lib-env
 
-.PHONY: all figures studies notebooks test test-fast test-browser docs lint lab run lock bench venv clean-venv FORCE
+.PHONY: all figures studies notebooks test test-fast test-browser lint lab run lock bench venv clean-venv FORCE
 
 all: test
 
@@ -104,6 +104,7 @@ test-browser: $(STAMP)
 # DOCS_JOBS: parallel read and write (auto: one per core).
 DOCS_OUT := build/docs
 DOCS_JOBS ?= auto
+.PHONY: docs
 docs: $(STAMP)
 	MPLBACKEND=Agg FORMATION_LIB_COMPILE_NOTICE=0 $(PY) -m sphinx -b html -W --keep-going -n -q \
 	  -j $(DOCS_JOBS) -d $(DOCS_OUT)/doctrees docs $(DOCS_OUT)/html
