@@ -51,9 +51,11 @@ nitpick_ignore_regex = [
 # --- autodoc, autosummary, numpydoc
 autosummary_generate = ["generated/api.rst"]  # the stubs themselves are not scanned
 autosummary_imported_members = False
+# A module's page documents its __all__ (its declared public API); a name a package re-exports
+# from one of its modules is documented once, on the page of the module that defines it
+# (docs/_ext/formation_docs.py, skip_reexport).
 autodoc_default_options = {"members": True, "undoc-members": True, "member-order": "bysource"}
 autodoc_typehints = "signature"
-autodoc_preserve_defaults = True
 autodoc_mock_imports: list[str] = []
 numpydoc_show_class_members = False  # autodoc lists the members; no second table
 numpydoc_class_members_toctree = False

@@ -558,32 +558,42 @@ def plain_docstring(app, what, name, obj, options, lines: list[str]) -> None:
     flush()
 
 
+def _lookup(dotted: str) -> tuple[bool, object]:
+    """(found, object) for a dotted name under formation_lib: the longest imported module, then
+    attributes; an instance attribute its class assigns (``self.<name> =``) is found (as None)."""
+    parts = dotted.split(".")
+    for k in range(len(parts), 0, -1):
+        mod = sys.modules.get(".".join(parts[:k]))
+        if mod is None:
+            continue
+        obj = mod
+        for i, attr in enumerate(parts[k:], start=k):
+            if hasattr(obj, attr):
+                obj = getattr(obj, attr)  # may be None (a setting left unset)
+                continue
+            last = i == len(parts) - 1
+            return (last and isinstance(obj, type) and _assigns(obj, attr)), None
+        return True, obj
+    return False, None
+
+
+def _canonical(obj: object) -> str | None:
+    """``module.qualname`` where a function or class is defined (None for other objects)."""
+    module, qualname = getattr(obj, "__module__", None), getattr(obj, "__qualname__", None)
+    if isinstance(module, str) and isinstance(qualname, str) and "<" not in qualname:
+        return f"{module}.{qualname}"
+    return None
+
+
 def _existing_object(target: str, module: str | None, klass: str | None) -> str | None:
     """The full name of the formation_lib object ``target`` names, read as Python would from
-    the reference's context (``module``, ``klass``), or None when there is no such object. An
-    instance attribute counts when its class assigns it (``self.<name> =``)."""
+    the reference's context (``module``, ``klass``), or None when there is no such object."""
     candidates = [target]
     if module:
         candidates += [f"{module}.{klass}.{target}" if klass else None, f"{module}.{target}"]
     for dotted in filter(None, candidates):
-        if not dotted.startswith("formation_lib"):
-            continue
-        parts = dotted.split(".")
-        for k in range(len(parts), 0, -1):
-            mod = sys.modules.get(".".join(parts[:k]))
-            if mod is None:
-                continue
-            obj, found = mod, True
-            for i, attr in enumerate(parts[k:], start=k):
-                if hasattr(obj, attr):
-                    obj = getattr(obj, attr)  # may be None (a setting left unset)
-                    continue
-                last = i == len(parts) - 1
-                found = last and isinstance(obj, type) and _assigns(obj, attr)
-                break
-            if found:
-                return dotted
-            break
+        if dotted.startswith("formation_lib") and _lookup(dotted)[0]:
+            return dotted
     return None
 
 
@@ -593,6 +603,28 @@ def _assigns(cls: type, attr: str) -> bool:
     except (OSError, TypeError):
         return False
     return re.search(rf"\bself\.{re.escape(attr)}\s*(:[^=]+)?=", source) is not None
+
+
+_documenting: list[str] = []  # the module whose page autodoc is writing (set per module)
+
+
+def note_module(app, what, name, obj, options, lines) -> None:
+    if what == "module":
+        _documenting[:] = [name]
+
+
+def skip_reexport(app, what, name, obj, skip, options):
+    """Skip a module member that is defined in another formation_lib module with a page of its
+    own (a package's re-export): it is documented there, once."""
+    if what != "module" or not _documenting:
+        return None
+    canonical = _canonical(obj)
+    if canonical is None or not canonical.startswith("formation_lib."):
+        return None
+    home = canonical.rsplit(".", 1)[0]
+    if home != _documenting[0] and home.startswith(_documenting[0] + "."):
+        return True
+    return None
 
 
 def resolve_reference(app, env, node, contnode):
@@ -617,12 +649,32 @@ def resolve_reference(app, env, node, contnode):
     kinds = domain.objtypes_for_role(node["reftype"]) or ()
     matches = [name for name, entry in domain.objects.items()
                if (name == target or name.endswith("." + target)) and entry.objtype in kinds]
+    if len(matches) > 1:
+        # one object documented under several names (a package re-exporting a module's
+        # names): the name where it is defined
+        found = [_lookup(name) for name in matches]
+        objects = {id(obj) for ok, obj in found if ok}
+        if len(objects) == 1 and all(ok for ok, _ in found):
+            canonical = _canonical(found[0][1])
+            matches = [canonical] if canonical in matches else matches
     if len(matches) == 1:
         return domain.resolve_xref(env, node["refdoc"], app.builder, node["reftype"],
                                    matches[0], node, contnode)
     full = _existing_object(target, node.get("py:module"), node.get("py:class"))
-    if full is None:
-        return None
+    if full is None:  # the one object of that name in any formation_lib module
+        found = {}
+        for name in sorted(m for m in sys.modules if m.startswith("formation_lib")):
+            ok, obj = _lookup(f"{name}.{target}")
+            if ok and obj is not None:
+                found.setdefault(id(obj), f"{name}.{target}")
+        if len(found) != 1:
+            return None
+        full = next(iter(found.values()))
+    canonical = _canonical(_lookup(full)[1])
+    if canonical in domain.objects:  # documented where it is defined
+        entry = domain.objects[canonical]
+        return make_refnode(app.builder, node["refdoc"], entry.docname, entry.node_id,
+                            contnode, canonical)
     parts = full.split(".")
     for k in range(len(parts) - 1, 0, -1):
         holder = ".".join(parts[:k])
@@ -635,6 +687,8 @@ def resolve_reference(app, env, node, contnode):
 
 def setup(app: Sphinx) -> dict:
     app.connect("autodoc-process-docstring", plain_docstring, priority=400)  # before numpydoc
+    app.connect("autodoc-process-docstring", note_module, priority=300)
+    app.connect("autodoc-skip-member", skip_reexport)
     app.connect("missing-reference", resolve_reference)
     # before autosummary (priority 500) writes the stubs of the generated api.rst
     app.connect("builder-inited", generate, priority=100)
