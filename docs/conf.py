@@ -69,11 +69,6 @@ nb_output_stderr = "show"
 nb_ipywidgets_js: dict = {}  # the widgets' JavaScript would come from a CDN: offline, no
 myst_enable_extensions = ["colon_fence", "deflist", "dollarmath"]
 myst_heading_anchors = 3
-suppress_warnings = [
-    # myst-nb: the notebooks' saved ipywidgets state cannot render without the widgets'
-    # JavaScript (a CDN); the cells' static fallbacks are shown instead
-    "mystnb.unknown_mime_type",
-]
 
 # --- HTML: the pydata theme, MathJax from jupyter-server-mathjax's files
 html_theme = "pydata_sphinx_theme"
