@@ -104,9 +104,23 @@ run: $(STAMP)
 	else $(PY) -m formation_lib $(or $(ARGS),--list); fi
 
 # JupyterLab in headless Chromium (chromium and chromium-driver from the distribution; .ci/run
-# installs them): explore.ipynb's widgets, single_robot.ipynb runs clean, git status unchanged.
+# installs them): explore.ipynb's widgets, single_robot.ipynb runs clean, git status unchanged;
+# and the docs site built by `make docs` (gallery images, search, a notebook page, API links).
 test-browser: $(STAMP)
 	FORMATION_LIB_BROWSER=1 MPLBACKEND=Agg $(PY) -m pytest tests/browser -p no:cacheprovider -q
+
+# The documentation site (docs/, Sphinx with the pydata theme, numpydoc, myst-nb) into
+# build/docs/html/: static files that open from file://, search included. Warnings are errors
+# and every cross-reference must resolve (nitpicky); the notebooks are rendered with their
+# committed outputs, never executed. Offline: nothing is fetched while building.
+# DOCS_JOBS: parallel read and write (auto: one per core).
+DOCS_OUT := build/docs
+DOCS_JOBS ?= auto
+.PHONY: docs
+docs: $(STAMP)
+	MPLBACKEND=Agg FORMATION_LIB_COMPILE_NOTICE=0 $(PY) -m sphinx -b html -W --keep-going -n -q \
+	  -j $(DOCS_JOBS) -d $(DOCS_OUT)/doctrees docs $(DOCS_OUT)/html
+	@echo "== the site: file://$(CURDIR)/$(DOCS_OUT)/html/index.html"
 
 bench: $(STAMP)
 	$(PY) benchmarks/run.py
@@ -116,7 +130,7 @@ bench: $(STAMP)
 lock:
 	@if [ -x $(VENV)/bin/uv ]; then UV=$(VENV)/bin/uv; else \
 	  $(PYTHON) -m venv /tmp/formation_lib-uv && /tmp/formation_lib-uv/bin/pip install --quiet uv && UV=/tmp/formation_lib-uv/bin/uv; fi; \
-	$$UV pip compile --quiet pyproject.toml --extra notebooks --extra sweep --extra dev --generate-hashes --universal \
+	$$UV pip compile --quiet pyproject.toml --extra notebooks --extra sweep --extra docs --extra dev --generate-hashes --universal \
 	  --python-version 3.11 --no-header -o environment.lock
 
 clean-venv:
