@@ -32,7 +32,8 @@ def rebuild(args) -> bytes:
 
     from formation_lib.studies import explorer as studies
 
-    result = studies.explore_run(*args, t_final=10.0)
+    names = ("e_x", "e_y", "e_theta", "controller", "kx", "ky", "ktheta")
+    result = studies.explore_run(**dict(zip(names, args, strict=True)), t_final=10.0)
     fig = studies.explore_figure(result, title="x")
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)

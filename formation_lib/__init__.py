@@ -23,6 +23,7 @@ __version__ = "0.1.0"
 
 _API = {
     "simulate": "formation_lib.sim.simulate",
+    "run": "formation_lib.sim.simulate",
     "SimulationResult": "formation_lib.sim.result",
     "SimulationMetrics": "formation_lib.sim.result",
     "SimulationDiverged": "formation_lib.sim.result",
@@ -32,6 +33,7 @@ _API = {
     "circle": "formation_lib.reference.curves",
     "line": "formation_lib.reference.curves",
     "lemniscate": "formation_lib.reference.curves",
+    "StackedReference": "formation_lib.reference.curves",
     "ParametricCurve": "formation_lib.reference.curves",
     "FormationSpec": "formation_lib.reference.formation",
     "FormationChange": "formation_lib.reference.formation",
@@ -41,6 +43,8 @@ _API = {
     "KanayamaGains": "formation_lib.control.kanayama",
     "PidGains": "formation_lib.control.pid",
     "RobotParams": "formation_lib.robot.params",
+    "PAPER": "formation_lib.paper",
+    "SCENARIO": "formation_lib.paper",
     "tracking_metrics": "formation_lib.analysis.metrics",
     "formation_metrics": "formation_lib.analysis.metrics",
 }

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-import numbers
-
 import numpy as np
+
+from formation_lib.checks import is_real, real_array
+
+__all__ = ["stack_last", "is_real", "publish_mode", "as_float_array", "broadcast_named"]
 
 
 def stack_last(arrays) -> np.ndarray:
@@ -17,11 +19,6 @@ def stack_last(arrays) -> np.ndarray:
     return out.T if out.ndim <= 2 else np.moveaxis(out, 0, -1)
 
 
-def is_real(value) -> bool:
-    """True for real numbers (Python or numpy), False for bools, strings, None and arrays."""
-    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
-
-
 def publish_mode(path) -> None:
     """Give a file made by ``tempfile.mkstemp`` (mode 0600) the usual ``0666 & ~umask`` mode."""
     import os
@@ -32,23 +29,9 @@ def publish_mode(path) -> None:
 
 
 def as_float_array(name: str, value, accepted: str) -> np.ndarray:
-    """``np.asarray(value, float)``, refusing by name what is not numbers (issue 10).
-
-    Strings (numpy would parse ``"2"`` as 2.0), dicts, ragged lists and other objects raise
-    ``TypeError``/``ValueError`` naming ``name``, what was given and ``accepted``.
-    """
-    given = repr(value)
-    given = f"{type(value).__name__} {given if len(given) <= 80 else given[:77] + '...'}"
-    if isinstance(value, str | bytes | dict):
-        raise TypeError(f"{name} must be {accepted}; got {given}")
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be {accepted} (numbers, not ragged); got {given}"
-                         ) from None
-    if arr.dtype != float:  # pragma: no cover - asarray(dtype=float) either converts or raises
-        raise ValueError(f"{name} must be {accepted}; got {given}")
-    return arr
+    """``np.asarray(value, float)``, refusing by name what is not numbers
+    (:func:`formation_lib.checks.real_array` without its finiteness check)."""
+    return real_array(name, value, accepted, finite=False)
 
 
 def broadcast_named(**arrays) -> list[np.ndarray]:

@@ -34,8 +34,8 @@ def test_deficit_counts_decades_outside_the_band(kind, value, deficit):
 
 def test_pid_gains_place_the_double_pole():
     # the default PidGains is the 20 rad/s double pole with 10 ms filters
-    assert cal.pid_gains(20.0, 0.01) == PidGains()
-    g = cal.pid_gains(200.0, 0.002)
+    assert cal.pid_gains(20.0, derivative_filter=0.01) == PidGains()
+    g = cal.pid_gains(200.0, derivative_filter=0.002)
     roots = np.roots([1 + g.kd, g.kp, g.ki])
     np.testing.assert_allclose(roots, [-200.0, -200.0], rtol=1e-6)
 

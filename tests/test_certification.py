@@ -115,10 +115,12 @@ def test_uncertified_start_is_said_so_in_the_notebook_report(tmp_path):
     # (mu = 0.25 m/s) for any certified set to hold the start
     res = experiments.single_robot_run((0.5, 0.5, 0.5), t_final=2.0, dt=2e-3, radius=0.5,
                                        speed=0.8, controller="pdc")
-    text = experiments.report(res, "single_initial_error", "u", {}, tmp_path)
+    text = experiments.report(res, "single_initial_error", run_name="u", parameters={},
+                              output_dir=tmp_path)
     assert text.splitlines()[0] == "certification (pdc): not certified from this initial error"
     assert "designed without LMI (19)" in text
     text = experiments.report(experiments.single_robot_run((0.0, -0.5, 0.0), t_final=2.0,
                                                            controller="kanayama"),
-                              "single_initial_error", "k", {}, tmp_path)
+                              "single_initial_error", run_name="k", parameters={},
+                              output_dir=tmp_path)
     assert text.splitlines()[0] == "certification (kanayama): not certified (no LMI certificate)"

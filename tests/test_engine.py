@@ -64,7 +64,8 @@ REFERENCES = {
     "rigid": lambda: _formation("rigid"),
     "direct": lambda: _formation("direct"),
     "change": lambda: _formation("offset", FormationChange(
-        FormationSpec(), FormationSpec.from_degrees([(1.5, 200.0), (1.5, 160.0)]), 0.5, 1.0)),
+        FormationSpec(), FormationSpec.from_degrees([(1.5, 200.0), (1.5, 160.0)]), t_start=0.5,
+        duration=1.0)),
 }
 
 
@@ -96,7 +97,8 @@ def test_dynamics_and_limit_match_numpy(dynamics, wheel_limit):
 def test_model_mismatch_and_gains_match_numpy():
     heavy = RobotParams(m_c=40.0, I_c=20.0)
     pid = PidGains(kp=30.0, ki=200.0, kd=0.1, derivative_filter=0.02)
-    a, b = _both(circle(), Kanayama(KanayamaGains(1.0, 9.0, 6.0)), robot=heavy, pid=pid,
+    a, b = _both(circle(), Kanayama(KanayamaGains(kx=1.0, ky=9.0, ktheta=6.0)), robot=heavy,
+                 pid=pid,
                  t_final=1.0, initial_error=(0.1, -0.3, 0.2), initial_wheel_speeds="rest")
     _assert_same(a, b)
 
@@ -135,7 +137,8 @@ def test_per_robot_gains_equal_separate_runs():
     _assert_same(a, b)
     for i in range(3):
         one = simulate(circle(radius=ref.closed_form[1][i, 2]),
-                       Kanayama(KanayamaGains(*gains[i])), t_final=1.0, initial_error=e0[i],
+                       Kanayama(KanayamaGains(kx=gains[i, 0], ky=gains[i, 1], ktheta=gains[i, 2])),
+                       t_final=1.0, initial_error=e0[i],
                        engine="numpy")
         # the same robot alone: identical numpy operations on a length-1 axis
         np.testing.assert_allclose(b.pose[:, i], one.pose[:, 0], rtol=0, atol=ATOL)
@@ -261,8 +264,8 @@ def _mixed_batch(n_circles):
         circle(radius=np.linspace(1.5, 2.5, n_circles)), lemniscate(period=20.0),
         _formation("offset"), _formation("rigid"), _formation("direct"),
         _formation("offset", FormationChange(
-            FormationSpec(), FormationSpec.from_degrees([(1.5, 200.0), (1.5, 160.0)]), 0.5,
-            1.0)))
+            FormationSpec(), FormationSpec.from_degrees([(1.5, 200.0), (1.5, 160.0)]),
+            t_start=0.5, duration=1.0)))
 
 
 def test_threads_and_batch_position_do_not_change_results(rng, monkeypatch):

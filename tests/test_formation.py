@@ -296,7 +296,8 @@ def test_bad_formation_arguments_raise():
         FormationReference(circle(radius=[2.0, 3.0]))
     with pytest.raises(ValueError, match="F1 and F2.*same slot"):
         FormationChange(FormationSpec.from_degrees([(1, 90), (1, 270)]),
-                        FormationSpec.from_degrees([(1, 270), (1, 90)]), 0.0, 1.0)
+                        FormationSpec.from_degrees([(1, 270), (1, 90)]), t_start=0.0,
+                        duration=1.0)
     with pytest.raises(ValueError, match="initial_error"):
         formation_initial_error(("leader", "F1"), {"F7": (0, 0, 0)})
     with pytest.raises(ValueError, match="initial_heading"):

@@ -42,7 +42,7 @@ def maps(spec, problem):
 @pytest.fixture(scope="module")
 def solved(maps):
     # two kappas: the well-conditioned end and the one whose multipliers are the certificate
-    return conditioned_margins(maps, (1.0, 1e6))
+    return conditioned_margins(maps, kappas=(1.0, 1e6))
 
 
 def _damped(problem: LmiProblem, c: float) -> LmiProblem:
@@ -153,7 +153,7 @@ def test_check_fails_on_a_perturbed_certificate(maps, solved):
 
 def test_bad_input_names_the_argument(maps, spec):
     with pytest.raises(ValueError, match="kappas"):
-        conditioned_margins(maps, (0.5,))
+        conditioned_margins(maps, kappas=(0.5,))
     with pytest.raises(ValueError, match="certificate.Z"):
         check_certificate(maps, DualCertificate(np.zeros((3, 3, 3)), "wrong"))
     from formation_lib.control.conditions import _initial_block

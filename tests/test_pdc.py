@@ -107,7 +107,7 @@ def test_library_models_equal_the_nonlinear_dynamics(rng):
     f = error_dynamics(e, v=v_r * np.cos(e[:, 2]) + u[:, 0], w=w_r + u[:, 1], v_r=v_r, w_r=w_r)
     np.testing.assert_allclose(np.einsum("nij,nj->ni", A, e) + np.einsum("nij,nj->ni", B, u), f,
                                atol=1e-14)
-    gains = KanayamaGains(2.0, 1.0, 2.0)
+    gains = KanayamaGains(kx=2.0, ky=1.0, ktheta=2.0)
     ref = _ref(v_r, w_r)
     v, w = Kanayama(gains)(0.0, e, ref)
     np.testing.assert_allclose(np.einsum("nij,nj->ni", kanayama_error_model(e, v_r, w_r, gains),
@@ -157,7 +157,7 @@ def test_blended_kanayama_and_literal_models_are_exact(rng):
     from formation_lib.control.kanayama_lmi import _kanayama_A, kanayama_rules
     from formation_lib.control.literal import _literal_B
     region = Region()
-    gains = KanayamaGains(2.0, 1.0, 2.0)
+    gains = KanayamaGains(kx=2.0, ky=1.0, ktheta=2.0)
     rules = kanayama_rules(region, gains)
     e = _random_errors(rng, region, 300)
     v_r = rng.uniform(*region.v_r, 300)

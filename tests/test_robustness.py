@@ -67,7 +67,7 @@ def test_zoh_wheel_loop_is_the_discrete_pid_recursion(period, factor):
     np.testing.assert_allclose(res.pose[:, 0, 0], expected_x, atol=1e-10 * scale)
     # decay or growth of the simulated error follows wheel_loop_radius (0.81, 0.49, 0.76 and
     # 1.27 here): the second half of the run is below half the initial error or above it all
-    radius = wheel_loop_radius(period, gain)
+    radius = wheel_loop_radius(period, gain=gain)
     late = np.abs(res.dynamic_velocity_error[len(res.time) // 2:, 0, 0])
     if radius < 1.0:
         assert late.max() < 0.5 * offset
@@ -79,13 +79,13 @@ def test_zoh_wheel_loop_is_the_discrete_pid_recursion(period, factor):
 def test_critical_gain_of_the_sampled_wheel_loop():
     # the bisection lands on the unit circle, and a faster controller tolerates more
     g50, g10 = critical_wheel_loop_gain(0.05), critical_wheel_loop_gain(0.01)
-    assert wheel_loop_radius(0.05, g50) == pytest.approx(1.0, abs=1e-6)
+    assert wheel_loop_radius(0.05, gain=g50) == pytest.approx(1.0, abs=1e-6)
     assert 1.0 < g50 < g10
     assert g50 == pytest.approx(1.215, abs=0.01)  # hand iteration on the 3x3 matrix
     with pytest.raises(ValueError, match="period"):
         wheel_loop_radius(0.0)
     with pytest.raises(ValueError, match="gain"):
-        wheel_loop_radius(0.01, -1.0)
+        wheel_loop_radius(0.01, gain=-1.0)
 
 
 def test_zoh_converges_to_continuous_control_at_first_order():
@@ -204,10 +204,10 @@ def test_perturbed_robot_scales_only_the_named_parameters():
 
 
 def test_mismatch_sample_and_corners():
-    a, b = mismatch_sample(12, 0.3, seed=5), mismatch_sample(12, 0.3, seed=5)
+    a, b = mismatch_sample(12, spread=0.3, seed=5), mismatch_sample(12, spread=0.3, seed=5)
     np.testing.assert_array_equal(a, b)
     assert a.shape == (12, 6) and a.min() >= 0.7 and a.max() <= 1.3
-    assert not np.array_equal(a, mismatch_sample(12, 0.3, seed=6))
+    assert not np.array_equal(a, mismatch_sample(12, spread=0.3, seed=6))
     corners = mismatch_corners(0.3)
     assert corners.shape == (8, 6)
     assert set(np.unique(corners)) == {0.7, 1.3}
@@ -215,9 +215,9 @@ def test_mismatch_sample_and_corners():
     np.testing.assert_array_equal(corners[:, 0], corners[:, 1])
     np.testing.assert_array_equal(corners[:, 2], corners[:, 4])
     with pytest.raises(ValueError, match="spread"):
-        mismatch_sample(4, 1.0)
+        mismatch_sample(4, spread=1.0)
     with pytest.raises(ValueError, match="n"):
-        mismatch_sample(0, 0.3)
+        mismatch_sample(0, spread=0.3)
 
 
 SMALL = dict(controllers=("kanayama",), n_sample=2, sweep_points=2, noise_levels=(0.0, 0.2),
@@ -241,7 +241,8 @@ def test_report_writes_every_case_and_the_claims(tmp_path):
     study = robustness_study(**SMALL)
     kinds = {c.kind for c in study.cases}
     assert kinds == {"nominal", "sample", "corner", "sweep", "sampled", "combined"}
-    text = robustness_report(study, "robustness_test", dict(SMALL), tmp_path)
+    text = robustness_report(study, run_name="robustness_test", parameters=dict(SMALL),
+                             output_dir=tmp_path)
     payload = json.loads((tmp_path / "metrics" / "robustness_test.json").read_text())
     assert set(payload["robots"]) == {c.label for c in study.cases}
     assert len(payload["robots"]) == 1 + 2 + 8 + 6 + 2 + 2

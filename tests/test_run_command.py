@@ -93,7 +93,7 @@ def _direct(notebook: str, p: dict):
             0.0, p["e_y"], p["e_theta"], p["controller"], p["kx"], 16.0, 8.0).summary
     if notebook == "basins":
         return [b.summary() for b in studies.basin_study(
-            p["controllers"], p["planes"], n=p["n"], t_final=p["t_final"],
+            p["controllers"], planes=p["planes"], n=p["n"], t_final=p["t_final"],
             compare_unlimited=False)]
     if notebook == "paper_calibration":
         from formation_lib.studies import calibration

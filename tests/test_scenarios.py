@@ -74,7 +74,7 @@ def _max_speed(reference_at_unit_speed) -> float:
 
 
 def _speed(radius: float, fraction: float, formation: bool) -> float:
-    ref = (experiments.formation_reference(radius, 1.0) if formation
+    ref = (experiments.formation_reference(radius, speed=1.0) if formation
            else circle(radius=radius, speed=1.0))
     return round(fraction * _max_speed(ref), 3)
 
@@ -113,7 +113,8 @@ def _check(name, result, e0, reference, t_final, t_check, claims_key, tmp_path):
     assert worst <= BAND, (f"{name}: position error {worst:.3g} m after t = {t_check:.3g} s "
                            f"(band {BAND} m)")
     # the printed status, as the notebooks print it
-    text = experiments.report(result, claims_key, "scenario", {}, tmp_path)
+    text = experiments.report(result, claims_key, run_name="scenario", parameters={},
+                              output_dir=tmp_path)
     status = result.certification
     assert str(status) in text
     if name == "kanayama":
@@ -154,7 +155,7 @@ def _single(name, radius, fraction, e0, tmp_path):
 def _formation(name, radius, fraction, e0, tmp_path):
     speed = _speed(radius, fraction, formation=True)
     e0 = np.broadcast_to(np.array(e0, dtype=float), (3, 3))
-    reference = experiments.formation_reference(radius, speed)
+    reference = experiments.formation_reference(radius, speed=speed)
     ctrl = experiments.resolve_controller(name, reference, initial_error=e0, t_final=60.0)
     v_min = float(np.min(reference(0.0).v))
     t_final, t_check = _run_length(name, e0, getattr(ctrl, "design", None), v_min)

@@ -23,7 +23,7 @@ T_SHORT = 10.0
 
 @pytest.mark.parametrize("controller", ["pdc", "kanayama"])
 def test_small_error_converges_and_far_error_does_not(controller):
-    b = basin_map(controller, "ex_ey", x_range=(0.05, FAR_M), y_range=(0.0, 0.05), n=2,
+    b = basin_map(controller, plane="ex_ey", x_range=(0.05, FAR_M), y_range=(0.0, 0.05), n=2,
                   t_final=T_SHORT, engine="numpy")
     assert b.converged.tolist() == [[True, False], [True, False]]
     assert np.all(np.isfinite(b.settling_time[:, 0])) and np.all(np.isinf(b.settling_time[:, 1]))
@@ -70,9 +70,9 @@ def test_bad_grid_arguments_name_the_parameter():
 
 
 def test_basin_report_writes_its_json(tmp_path):
-    b = basin_map("pdc", "ex_ey", x_range=(-0.1, 0.1), y_range=(-0.1, 0.1), n=2, t_final=1.0,
+    b = basin_map("pdc", plane="ex_ey", x_range=(-0.1, 0.1), y_range=(-0.1, 0.1), n=2, t_final=1.0,
                   engine="numpy")
-    text = basin_report([b], "basins_test", {"n": 2}, tmp_path)
+    text = basin_report([b], run_name="basins_test", parameters={"n": 2}, output_dir=tmp_path)
     payload = json.loads((tmp_path / "metrics" / "basins_test.json").read_text())
     assert payload["maps"][0]["grid_points"] == 4 and payload["claims"]
     assert "certified" in text
@@ -82,7 +82,8 @@ def test_formation_report_flags_only_the_crossing_run(tmp_path):
     study = formation_study(runs=("wedge5_circle", "collision_circle"), t_final=4.0,
                             change_start=0.0, change_duration=4.0, dt=2e-3, record_every=10,
                             engine="numpy")
-    text = formation_study_report(study, "formations_test", {}, tmp_path)
+    text = formation_study_report(study, run_name="formations_test", parameters={},
+                                  output_dir=tmp_path)
     payload = json.loads((tmp_path / "metrics" / "formations_test.json").read_text())
     flags = {r["run"]: (r["value"] < payload["safety_distance_m"]) for r in payload["claims"]}
     assert flags == {"wedge5_circle": False, "collision_circle": True}

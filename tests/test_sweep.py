@@ -12,8 +12,8 @@ import pytest
 from formation_lib.control.kanayama import Kanayama
 from formation_lib.reference.curves import circle
 from formation_lib.sim.simulate import simulate
-from formation_lib.studies import sweep as sweep_module
 from formation_lib.studies.sweep import SweepError, SweepGrid, TrackingMetrics, plan_chunks, sweep
+from formation_lib.studies.sweep import runners as sweep_runners
 
 # Same bound as tests/test_engine.py: trajectories of one robot computed in batches of other
 # sizes differ by round-off amplified by the closed loop (observed 0 on the compiled engine,
@@ -197,13 +197,13 @@ def test_a_failing_chunk_is_reported_with_its_parameters_and_the_others_kept():
 
 def _counting(monkeypatch) -> list:
     calls = []
-    original = sweep_module.run_chunk
+    original = sweep_runners.run_chunk
 
     def counted(task):
         calls.append(task.index)
         return original(task)
 
-    monkeypatch.setattr(sweep_module, "run_chunk", counted)
+    monkeypatch.setattr(sweep_runners, "run_chunk", counted)
     return calls
 
 

@@ -42,8 +42,8 @@ def _mixed_batch(n_circles):
         lemniscate(period=20.0), _formation("offset"), _formation("rigid"),
         _formation("direct"),
         _formation("offset", FormationChange(
-            FormationSpec(), FormationSpec.from_degrees([(1.5, 200.0), (1.5, 160.0)]), 0.5,
-            1.0)))
+            FormationSpec(), FormationSpec.from_degrees([(1.5, 200.0), (1.5, 160.0)]),
+            t_start=0.5, duration=1.0)))
 
 
 # --- the polynomial sine and cosine --------------------------------------------------------
@@ -133,7 +133,7 @@ def test_batch_with_per_robot_circles_and_gains_matches_numpy(dynamics, rng, vec
 
 def test_single_robot_and_record_subset_match_numpy(vector):
     kw = dict(t_final=1.0, initial_error=(0.2, -0.4, 0.3), record_every=7)
-    ctrl = Kanayama(KanayamaGains(1.0, 9.0, 6.0))
+    ctrl = Kanayama(KanayamaGains(kx=1.0, ky=9.0, ktheta=6.0))
     a = simulate(line(), ctrl, engine="numpy", **kw)
     b = simulate(line(), ctrl, engine="numba", record=("pose", "torque"), **kw)
     assert b.wheel_speed is None and b.command is None

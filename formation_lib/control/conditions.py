@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_lib._lazy import cvxpy as cp  # imported at first use (~2 s)
+from formation_lib.checks import POSITIVE, real, real_pair
 from formation_lib.control.certificate import CertificationStatus
 from formation_lib.control.lmi import Block
 from formation_lib.robot.params import RobotParams
@@ -41,26 +42,6 @@ the 1e-5 strictness margin every block is solved with.
 def sinc(x: np.ndarray) -> np.ndarray:
     """Unnormalised ``sin(x)/x`` with ``sinc(0) = 1`` (numpy's ``sinc`` is ``sin(pi x)/(pi x)``)."""
     return np.sinc(np.asarray(x, dtype=float) / np.pi)
-
-
-def _finite(name: str, value, positive: bool = False) -> float:
-    if not isinstance(value, int | float) or isinstance(value, bool) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    if positive and not value > 0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-    return float(value)
-
-
-def _interval(name: str, value, positive: bool = False) -> tuple[float, float]:
-    try:
-        lo, hi = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a pair (lo, hi), got {value!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
-        raise ValueError(f"{name} must be finite with lo <= hi, got {value!r}")
-    if positive and not lo > 0:
-        raise ValueError(f"{name} must lie in (0, inf), got {value!r}")
-    return lo, hi
 
 
 # --- region -------------------------------------------------------------------------------------
@@ -91,13 +72,13 @@ class Region:
     w_r: tuple[float, float] = (-0.25, -0.25)
 
     def __post_init__(self) -> None:
-        _finite("Region.ex [m]", self.ex, positive=True)
-        _finite("Region.ey [m]", self.ey, positive=True)
-        th = _finite("Region.etheta [rad]", self.etheta, positive=True)
+        real("Region.ex [m]", self.ex, POSITIVE)
+        real("Region.ey [m]", self.ey, POSITIVE)
+        th = real("Region.etheta [rad]", self.etheta, POSITIVE)
         if not th < math.pi:
             raise ValueError(f"Region.etheta must lie in (0, pi) rad, got {th}")
-        object.__setattr__(self, "v_r", _interval("Region.v_r [m/s]", self.v_r, positive=True))
-        object.__setattr__(self, "w_r", _interval("Region.w_r [rad/s]", self.w_r))
+        object.__setattr__(self, "v_r", real_pair("Region.v_r [m/s]", self.v_r, bounds=POSITIVE))
+        object.__setattr__(self, "w_r", real_pair("Region.w_r [rad/s]", self.w_r))
 
     @property
     def half_widths(self) -> np.ndarray:
@@ -161,10 +142,10 @@ def input_bound(region: Region, robot: RobotParams, wheel_limit: float | None,
         If the feed-forward alone already reaches the wheel limit, or ``mu <= 0``.
     """
     if mu is not None:
-        return _finite("mu [m/s]", mu, positive=True)
+        return real("mu [m/s]", mu, POSITIVE)
     if wheel_limit is None:
         return None
-    limit = _finite("wheel_limit [rad/s]", wheel_limit, positive=True)
+    limit = real("wheel_limit [rad/s]", wheel_limit, POSITIVE)
     feed = region.v_r[1] + robot.L * max(abs(region.w_r[0]), abs(region.w_r[1]))
     out = robot.R * limit - feed
     if not out > 0:

@@ -33,37 +33,19 @@ this model).
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
-from formation_lib._array import as_float_array, is_real
+from formation_lib._array import as_float_array
 from formation_lib._compiled import CONTROLLER_KIND, CompiledController, no_tables
+from formation_lib.checks import check_fields, quantity
 from formation_lib.reference.curves import ReferenceState
 
 __all__ = ["KanayamaGains", "Kanayama"]
 
 
-
-
-
-def _check_positive(obj, allow_zero: tuple[str, ...] = ()) -> None:
-    for f in fields(obj):
-        value = getattr(obj, f.name)
-        if not is_real(value) or not math.isfinite(value):
-            raise ValueError(
-                f"{type(obj).__name__}.{f.name} must be a finite number, got {value!r}"
-            )
-        if f.name in allow_zero:
-            if value < 0:
-                raise ValueError(f"{type(obj).__name__}.{f.name} must be >= 0, got {value}")
-        elif value <= 0:
-            raise ValueError(f"{type(obj).__name__}.{f.name} must be > 0, got {value}")
-        object.__setattr__(obj, f.name, float(value))
-
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class KanayamaGains:
     """Constant gains of the Kanayama law, eq. (12).
 
@@ -83,12 +65,12 @@ class KanayamaGains:
         Heading gain [1/m].
     """
 
-    kx: float = 2.0
-    ky: float = 16.0
-    ktheta: float = 8.0
+    kx: float = quantity(2.0, "1/s", gt=0.0)
+    ky: float = quantity(16.0, "1/m^2", gt=0.0)
+    ktheta: float = quantity(8.0, "1/m", gt=0.0)
 
     def __post_init__(self) -> None:
-        _check_positive(self)
+        check_fields(self)
 
 
 class Kanayama:

@@ -13,12 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formation_lib.checks import POSITIVE, real
 from formation_lib.control.conditions import (
     CertificationStatus,
     Region,
     _check_e0_points,
     _e0_points,
-    _finite,
     _freeze,
     _initial_block,
     _LevelSet,
@@ -30,6 +30,7 @@ from formation_lib.control.conditions import (
 from formation_lib.control.fuzzy import Premise, SectorRules
 from formation_lib.control.kanayama import Kanayama, KanayamaGains
 from formation_lib.control.lmi import Block, BlockMargin, LmiError, LmiInfeasibleError, LmiProblem
+from formation_lib.paper import PAPER
 from formation_lib.robot.params import RobotParams
 
 __all__ = ["kanayama_error_model", "kanayama_rules", "kanayama_premises", "KanayamaLmiSpec",
@@ -110,8 +111,8 @@ class KanayamaLmiSpec:
     """
 
     region: Region = Region()
-    initial_error: tuple | None = (0.0, -0.5, 0.0)
-    wheel_limit: float | None = 15.0
+    initial_error: tuple | None = PAPER.initial_error
+    wheel_limit: float | None = PAPER.wheel_limit
     mu: float | None = None
     robot: RobotParams = RobotParams()
     margin: float = 1e-5
@@ -133,8 +134,8 @@ class KanayamaLmiSpec:
                 raise ValueError(f"{name} must be a non-empty sequence of gains > 0, got "
                                  f"{getattr(self, name)!r}")
             object.__setattr__(self, name, grid)
-        _finite("alpha_max [1/s]", self.alpha_max, positive=True)
-        _finite("alpha_tol [1/s]", self.alpha_tol, positive=True)
+        real("alpha_max [1/s]", self.alpha_max, POSITIVE)
+        real("alpha_tol [1/s]", self.alpha_tol, POSITIVE)
         input_bound(self.region, self.robot, self.wheel_limit, self.mu)
 
 
@@ -268,7 +269,7 @@ def design_kanayama_lmi(spec: KanayamaLmiSpec = KanayamaLmiSpec()) -> KanayamaLm
     grid = []
     best = None
     for kx, ky, kt in itertools.product(spec.kx_grid, spec.ky_grid, spec.ktheta_grid):
-        gains = KanayamaGains(kx, ky, kt)
+        gains = KanayamaGains(kx=kx, ky=ky, ktheta=kt)
         problem, _ = _kanayama_problem(spec, mu, gains)
         # a point that is not feasible just above the best rate so far cannot win: one solve
         # decides it instead of a whole bisection (the search's cost is its number of solves)
@@ -286,7 +287,8 @@ def design_kanayama_lmi(spec: KanayamaLmiSpec = KanayamaLmiSpec()) -> KanayamaLm
             best = (gains, alpha)
     if best is None:
         # rerun the first point to get a diagnosed message naming the blocking family
-        first = KanayamaGains(spec.kx_grid[0], spec.ky_grid[0], spec.ktheta_grid[0])
+        first = KanayamaGains(kx=spec.kx_grid[0], ky=spec.ky_grid[0],
+                              ktheta=spec.ktheta_grid[0])
         try:
             _kanayama_problem(spec, mu, first)[0].solve(0.0)
         except LmiError as exc:

@@ -13,10 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_lib._compiled import CONTROLLER_KIND, CompiledController
+from formation_lib.checks import POSITIVE, real
 from formation_lib.control.conditions import (
     Region,
     _check_e0,
-    _finite,
     _freeze,
     _initial_block,
     _stability_blocks,
@@ -25,6 +25,7 @@ from formation_lib.control.conditions import (
 from formation_lib.control.fuzzy import Premise, SectorRules, compiled_tables
 from formation_lib.control.lmi import Block, LmiError, LmiInfeasibleError, LmiProblem
 from formation_lib.control.pdc import _pdc_A
+from formation_lib.paper import PAPER
 from formation_lib.reference.curves import ReferenceState
 from formation_lib.robot.posture import error_dynamics
 
@@ -101,7 +102,7 @@ class LiteralSpec:
     v_r: float = 0.5
     w_r: float = -0.25
     alpha: float = 0.0
-    initial_error: tuple[float, float, float] | None = (0.0, -0.5, 0.0)
+    initial_error: tuple[float, float, float] | None = PAPER.initial_error
     mu: float | None = None
     margin: float = 1e-5
     solver: str = "CLARABEL"
@@ -111,13 +112,13 @@ class LiteralSpec:
 
     def __post_init__(self) -> None:
         Region(self.ex, self.ey, self.etheta, (self.v_r, self.v_r), (self.w_r, self.w_r))
-        if _finite("alpha [1/s]", self.alpha) < 0:
+        if real("alpha [1/s]", self.alpha) < 0:
             raise ValueError(f"alpha must be >= 0 1/s, got {self.alpha}")
         object.__setattr__(self, "initial_error", _check_e0(self.initial_error))
         if self.mu is not None:
-            _finite("mu", self.mu, positive=True)
-        _finite("t_final [s]", self.t_final, positive=True)
-        _finite("dt [s]", self.dt, positive=True)
+            real("mu", self.mu, POSITIVE)
+        real("t_final [s]", self.t_final, POSITIVE)
+        real("dt [s]", self.dt, POSITIVE)
 
 
 def literal_rules(spec: LiteralSpec) -> SectorRules:

@@ -85,12 +85,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_lib._compiled import CONTROLLER_KIND, CompiledController
+from formation_lib.checks import real
 from formation_lib.control.conditions import (
     CertificationStatus,
     Region,
     _check_e0_points,
     _e0_points,
-    _finite,
     _freeze,
     _initial_block,
     _LevelSet,
@@ -104,6 +104,7 @@ from formation_lib.control.conditions import (
 from formation_lib.control.fuzzy import Premise, SectorRules, compiled_tables
 from formation_lib.control.lmi import Block, BlockMargin, LmiProblem
 from formation_lib.diskcache import disk_cached
+from formation_lib.paper import PAPER
 from formation_lib.reference.curves import ReferenceState
 from formation_lib.robot.params import RobotParams
 
@@ -219,8 +220,8 @@ class PdcSpec:
 
     region: Region = Region()
     alpha: float = 0.15
-    initial_error: tuple | None = (0.0, -0.5, 0.0)
-    wheel_limit: float | None = 15.0
+    initial_error: tuple | None = PAPER.initial_error
+    wheel_limit: float | None = PAPER.wheel_limit
     mu: float | None = None
     robot: RobotParams = RobotParams()
     margin: float = 1e-5
@@ -232,11 +233,11 @@ class PdcSpec:
     def __post_init__(self) -> None:
         if not isinstance(self.region, Region):
             raise ValueError(f"region must be a Region, got {self.region!r}")
-        a = _finite("alpha [1/s]", self.alpha)
+        a = real("alpha [1/s]", self.alpha)
         if a < 0:
             raise ValueError(f"alpha must be >= 0 1/s, got {a}")
         object.__setattr__(self, "initial_error", _check_e0_points(self.initial_error))
-        if _finite("gain_penalty", self.gain_penalty) < 0:
+        if real("gain_penalty", self.gain_penalty) < 0:
             raise ValueError(f"gain_penalty must be >= 0, got {self.gain_penalty}")
         input_bound(self.region, self.robot, self.wheel_limit, self.mu)
 

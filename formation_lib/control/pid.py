@@ -10,17 +10,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_lib._array import stack_last
-from formation_lib.control.kanayama import _check_positive
+from formation_lib.checks import check_fields, quantity
 from formation_lib.robot.dynamics import coriolis_entry, mass_matrix_entries
 from formation_lib.robot.params import RobotParams
 
 __all__ = ["PidGains", "computed_torque"]
 
 
-
-
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PidGains:
     """Gains of the dynamic controller, eq. (24), identical for both wheels.
 
@@ -49,15 +46,15 @@ class PidGains:
         Time constant of the dirty derivative of the wheel-speed reference [s].
     """
 
-    kr: float = 1.0
-    kp: float = 42.0
-    ki: float = 420.0
-    kd: float = 0.05
-    derivative_filter: float = 0.01
-    reference_filter: float = 0.01
+    kr: float = quantity(1.0, "-", ge=0.0)
+    kp: float = quantity(42.0, "1/s", ge=0.0)
+    ki: float = quantity(420.0, "1/s^2", ge=0.0)
+    kd: float = quantity(0.05, "-", ge=0.0)
+    derivative_filter: float = quantity(0.01, "s", gt=0.0)
+    reference_filter: float = quantity(0.01, "s", gt=0.0)
 
     def __post_init__(self) -> None:
-        _check_positive(self, allow_zero=("kr", "kp", "ki", "kd"))
+        check_fields(self)
 
 
 def computed_torque(eta: np.ndarray, error: np.ndarray, error_rate: np.ndarray,

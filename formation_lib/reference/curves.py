@@ -25,8 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation_lib._array import as_float_array, broadcast_named, stack_last
+from formation_lib._array import broadcast_named, stack_last
 from formation_lib._compiled import CURVE_KIND, ROW, CompiledReference
+from formation_lib.checks import per_robot, real_array
+from formation_lib.paper import SCENARIO
 
 __all__ = [
     "ReferenceState",
@@ -78,27 +80,6 @@ class ReferenceState:
     @property
     def n_robots(self) -> int:
         return int(np.shape(self.x)[0])
-
-
-def _finite_positive(name: str, value) -> np.ndarray:
-    arr = np.atleast_1d(as_float_array(name, value, "finite and > 0 (a scalar or one value "
-                                       "per robot)"))
-    if arr.ndim != 1 or not np.all(np.isfinite(arr)) or not np.all(arr > 0.0):
-        raise ValueError(
-            f"{name} must be finite and > 0 (a scalar or one value per robot), got {value!r}"
-        )
-    return arr
-
-
-def _finite(name: str, value, shape_tail: tuple[int, ...] = ()) -> np.ndarray:
-    tail = ", ".join(map(str, shape_tail))
-    arr = as_float_array(name, value, f"finite numbers of shape (..., {tail})" if shape_tail
-                         else "a finite number or one per robot")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if arr.shape[arr.ndim - len(shape_tail):] != shape_tail:
-        raise ValueError(f"{name} must end in shape {shape_tail}, got shape {arr.shape}")
-    return arr
 
 
 PathFunction = Callable[[float], np.ndarray]
@@ -163,7 +144,8 @@ class ParametricCurve:
                               w_dot=w_dot)
 
 
-def circle(radius: float | Sequence[float] = 2.0, speed: float | Sequence[float] = 0.5,
+def circle(radius: float | Sequence[float] = SCENARIO.radius,
+           speed: float | Sequence[float] = SCENARIO.speed,
            centre: Sequence[float] = (0.0, 0.0), clockwise: bool = True,
            phase: float | Sequence[float] | None = None,
            names: Sequence[str] | None = None) -> ParametricCurve:
@@ -184,11 +166,12 @@ def circle(radius: float | Sequence[float] = 2.0, speed: float | Sequence[float]
         circle (pi/2) when clockwise, so the robot starts heading along +x, and the bottom
         (-pi/2) otherwise, also heading along +x.
     """
-    rho = _finite_positive("radius", radius)
-    spd = _finite_positive("speed", speed)
-    c = np.atleast_2d(_finite("centre", centre, (2,)))
+    rho = per_robot("radius", radius)
+    spd = per_robot("speed", speed)
+    c = np.atleast_2d(real_array("centre", centre, "finite numbers of shape (..., 2)",
+                                 shape_tail=(2,)))
     sign = -1.0 if clockwise else 1.0
-    phi0 = np.atleast_1d(_finite("phase", sign * -np.pi / 2 if phase is None else phase))
+    phi0 = np.atleast_1d(per_robot("phase", sign * -np.pi / 2 if phase is None else phase, None))
     rho, spd, phi0, cx, cy = broadcast_named(radius=rho, speed=spd, phase=phi0,
                                              centre_x=c[:, 0], centre_y=c[:, 1])
     rate = sign * spd / rho
@@ -207,13 +190,18 @@ def circle(radius: float | Sequence[float] = 2.0, speed: float | Sequence[float]
     return ParametricCurve(path, names=names, closed_form=("circle", params))
 
 
-def line(start: Sequence[float] = (0.0, 0.0), heading: float | Sequence[float] = 0.0,
-         speed: float | Sequence[float] = 0.5,
+def line(start: Sequence[float] = (0.0, 0.0), *, heading: float | Sequence[float] = 0.0,
+         speed: float | Sequence[float] = SCENARIO.speed,
          names: Sequence[str] | None = None) -> ParametricCurve:
-    """Straight-line reference at constant speed from ``start`` [m] along ``heading`` [rad]."""
-    spd = _finite_positive("speed", speed)
-    p0 = np.atleast_2d(_finite("start", start, (2,)))
-    hd = np.atleast_1d(_finite("heading", heading))
+    """Straight-line reference at constant speed from ``start`` [m] along ``heading`` [rad].
+
+    ``heading`` and ``speed`` [m/s] are keyword-only: ``line((0, 0), 0.5)`` would otherwise
+    set the heading where a reader expects the speed.
+    """
+    spd = per_robot("speed", speed)
+    p0 = np.atleast_2d(real_array("start", start, "finite numbers of shape (..., 2)",
+                                  shape_tail=(2,)))
+    hd = np.atleast_1d(per_robot("heading", heading, None))
     spd, hd, x0, y0 = broadcast_named(speed=spd, heading=hd, start_x=p0[:, 0],
                                       start_y=p0[:, 1])
     vx, vy = spd * np.cos(hd), spd * np.sin(hd)
@@ -233,9 +221,9 @@ def lemniscate(size: float = 2.0, period: float = 60.0, centre: Sequence[float] 
     ``size`` is the half-width ``a`` [m], ``period`` the time of one loop [s]; the speed never
     vanishes (``x'`` and ``y'`` are never zero together), so the reference is defined for all t.
     """
-    a = float(_finite_positive("size", size)[0])
-    big_w = 2.0 * math.pi / float(_finite_positive("period", period)[0])
-    cx, cy = _finite("centre", centre, (2,))
+    a = float(per_robot("size", size)[0])
+    big_w = 2.0 * math.pi / float(per_robot("period", period)[0])
+    cx, cy = real_array("centre", centre, "finite numbers of shape (..., 2)", shape_tail=(2,))
 
     def path(t: float) -> np.ndarray:
         s1, c1 = math.sin(big_w * t), math.cos(big_w * t)

@@ -94,13 +94,13 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from formation_lib._array import is_real
 from formation_lib._compiled import FOLLOW, CompiledReference
+from formation_lib.checks import NONNEGATIVE, POSITIVE, real
 from formation_lib.reference.curves import ReferenceState
 from formation_lib.robot.params import RobotParams
 from formation_lib.robot.posture import wrap_angle
@@ -270,9 +270,9 @@ class FormationChange:
     start, end : FormationSpec
         Same number of followers.
     t_start : float
-        Start of the change [s], >= 0.
+        Start of the change [s], >= 0 (keyword-only).
     duration : float
-        Its length [s], > 0.
+        Its length [s], > 0 (keyword-only).
 
     Raises
     ------
@@ -283,6 +283,7 @@ class FormationChange:
 
     start: FormationSpec
     end: FormationSpec
+    _: KW_ONLY  # t_start and duration are both seconds: swapped they would still pass
     t_start: float
     duration: float
     _grid: int = field(default=201, repr=False)
@@ -293,13 +294,8 @@ class FormationChange:
         if self.start.n_followers != self.end.n_followers:
             raise ValueError(f"FormationChange: start has {self.start.n_followers} followers, "
                              f"end has {self.end.n_followers}")
-        if not is_real(self.t_start) or not math.isfinite(self.t_start) or self.t_start < 0.0:
-            raise ValueError(f"FormationChange.t_start must be finite and >= 0 s, got "
-                             f"{self.t_start!r}")
-        if not is_real(self.duration) or not math.isfinite(self.duration) \
-                or self.duration <= 0.0:
-            raise ValueError(f"FormationChange.duration must be finite and > 0 s, got "
-                             f"{self.duration!r}")
+        real("FormationChange.t_start", self.t_start, NONNEGATIVE, "s")
+        real("FormationChange.duration", self.duration, POSITIVE, "s")
         s = self._profile(np.linspace(0.0, 1.0, self._grid))[0][:, None]
         l_path = self.start.l + (self.end.l - self.start.l) * s
         phi_path = self.start.phi + (self.end.phi - self.start.phi) * s
@@ -449,8 +445,7 @@ class FormationReference:
         if reading not in READINGS:
             raise ValueError(f"reading must be one of {READINGS}, got {reading!r}")
         d = RobotParams().d if d is None else d
-        if not isinstance(d, int | float) or not math.isfinite(d) or d < 0.0:
-            raise ValueError(f"d must be a finite number >= 0 m, got {d!r}")
+        d = real("d", d, NONNEGATIVE, "m")
         if reading != "rigid" and d <= 0.0:
             raise ValueError(f"reading {reading!r} needs d > 0 m (eq. 3 divides by d); use "
                              f"reading='rigid' for d = 0")

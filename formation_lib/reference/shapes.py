@@ -39,6 +39,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from formation_lib.checks import POSITIVE, choice, integer, real
 from formation_lib.reference.curves import ReferenceState
 from formation_lib.reference.formation import FormationChange, FormationReference, FormationSpec
 from formation_lib.robot.params import RobotParams
@@ -79,19 +80,9 @@ def safety_distance(robot: RobotParams | None = None) -> float:
     return 2.0 * footprint_radius(robot)
 
 
-def _check_spacing(spacing: float) -> float:
-    if isinstance(spacing, bool) or not isinstance(spacing, int | float) \
-            or not math.isfinite(spacing) or spacing <= 0.0:
-        raise ValueError(f"spacing must be a finite number > 0 m, got {spacing!r}")
-    return float(spacing)
-
-
-def _check_robots(n_robots: int, allowed: Sequence[int] | None = None) -> int:
-    if isinstance(n_robots, bool) or not isinstance(n_robots, int | np.integer) or n_robots < 2:
-        raise ValueError(f"n_robots (leader included) must be an integer >= 2, got {n_robots!r}")
-    if allowed is not None and n_robots not in allowed:
-        raise ValueError(f"n_robots must be one of {tuple(allowed)}, got {n_robots!r}")
-    return int(n_robots)
+def _robots(n_robots: int, allowed: Sequence[int] | None = None) -> int:
+    n = integer("n_robots (leader included)", n_robots, low=2)
+    return n if allowed is None else choice("n_robots", n, allowed)
 
 
 def spec_from_offsets(offsets: np.ndarray | Sequence[Sequence[float]]) -> FormationSpec:
@@ -151,8 +142,8 @@ def wedge(n_robots: int = 5, spacing: float = 2.5, half_angle_deg: float = 45.0
     half_angle_deg : float, in (0, 90)
         Angle [deg] of each arm from straight behind the leader.
     """
-    n = _check_robots(n_robots)
-    s = _check_spacing(spacing)
+    n = _robots(n_robots)
+    s = real("spacing", spacing, POSITIVE, "m")
     if not isinstance(half_angle_deg, int | float) or not 0.0 < half_angle_deg < 90.0:
         raise ValueError(f"half_angle_deg must be in (0, 90) deg, got {half_angle_deg!r}")
     a = math.radians(half_angle_deg)
@@ -165,15 +156,15 @@ def line_abreast(n_robots: int = 5, spacing: float = 2.5) -> FormationSpec:
 
     ``spacing`` [m] is the distance between neighbours on the line.
     """
-    n = _check_robots(n_robots)
-    s = _check_spacing(spacing)
+    n = _robots(n_robots)
+    s = real("spacing", spacing, POSITIVE, "m")
     return spec_from_offsets([(0.0, side * k * s) for k, side in _sides(n - 1)])
 
 
 def column(n_robots: int = 5, spacing: float = 2.5) -> FormationSpec:
     """Everyone straight behind the leader, ``spacing`` [m] apart (a single file)."""
-    n = _check_robots(n_robots)
-    s = _check_spacing(spacing)
+    n = _robots(n_robots)
+    s = real("spacing", spacing, POSITIVE, "m")
     return spec_from_offsets([(-k * s, 0.0) for k in range(1, n)])
 
 
@@ -185,8 +176,8 @@ def diamond(n_robots: int = 5, spacing: float = 2.5) -> FormationSpec:
     ``(-2 s, 0)`` (sides ``(-3 s, +-s)``, tail ``(-4 s, 0)``). ``s = spacing / sqrt(2)``, so
     ``spacing`` [m] is the length of a diamond's edge.
     """
-    n = _check_robots(n_robots, allowed=(4, 5, 7))
-    s = _check_spacing(spacing) / math.sqrt(2.0)
+    n = _robots(n_robots, allowed=(4, 5, 7))
+    s = real("spacing", spacing, POSITIVE, "m") / math.sqrt(2.0)
     first = [(-s, s), (-s, -s), (-2 * s, 0.0)]
     offsets = {4: first, 5: [*first, (-s, 0.0)],
                7: [*first, (-3 * s, s), (-3 * s, -s), (-4 * s, 0.0)]}[n]

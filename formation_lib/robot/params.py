@@ -1,8 +1,7 @@
 """Physical parameters of a differential-drive robot (the paper gives none; Fukao et al. 2000).
 
-
 Conventions used throughout ``formation_lib``
---------------------------------------------
+---------------------------------------------
 * The pose ``(x, y, theta)`` is that of the **wheel-axle midpoint** (the point the paper's eq. 5
   describes); the centre of mass of the chassis lies a distance ``d`` ahead of it on the heading.
 * Wheel speeds are ordered ``eta = [phi_dot_R, phi_dot_L]`` in rad/s (eq. 7); ``theta`` grows
@@ -32,18 +31,14 @@ Sources
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-from formation_lib._array import is_real
+from formation_lib.checks import check_fields, quantity
 
 __all__ = ["RobotParams", "mass_matrix_entries", "coriolis_entry"]
 
 
-
-
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RobotParams:
     """Physical parameters of one differential-drive robot.
 
@@ -71,35 +66,19 @@ class RobotParams:
         Moment of inertia of one wheel (with rotor) about a wheel diameter [kg m^2].
     """
 
-    R: float = 0.15
-    L: float = 0.75
-    d: float = 0.3
-    m_c: float = 30.0
-    m_w: float = 1.0
-    I_c: float = 15.625
-    I_w: float = 0.005
-    I_m: float = 0.0025
+    # units and bounds declared once (formation_lib.checks.quantity); keyword-only, so that no
+    # two of the eight floats can be swapped silently
+    R: float = quantity(0.15, "m", gt=0.0)
+    L: float = quantity(0.75, "m", gt=0.0)
+    d: float = quantity(0.3, "m", ge=0.0)
+    m_c: float = quantity(30.0, "kg", ge=0.0)
+    m_w: float = quantity(1.0, "kg", ge=0.0)
+    I_c: float = quantity(15.625, "kg m^2", ge=0.0)
+    I_w: float = quantity(0.005, "kg m^2", ge=0.0)
+    I_m: float = quantity(0.0025, "kg m^2", ge=0.0)
 
     def __post_init__(self) -> None:
-        for name in ("R", "L", "d", "m_c", "m_w", "I_c", "I_w", "I_m"):
-            value = getattr(self, name)
-            if not is_real(value) or not math.isfinite(value):
-                raise ValueError(f"RobotParams.{name} must be a finite number, got {value!r}")
-            # numpy scalars are welcome; store plain floats so equality and hashing are uniform
-            object.__setattr__(self, name, float(value))
-        for name in ("R", "L"):
-            if getattr(self, name) <= 0.0:
-                raise ValueError(f"RobotParams.{name} must be > 0 m, got {getattr(self, name)}")
-        if self.d < 0.0:
-            raise ValueError(f"RobotParams.d must be >= 0 m (centre of mass ahead), got {self.d}")
-        for name in ("m_c", "m_w"):
-            if getattr(self, name) < 0.0:
-                raise ValueError(f"RobotParams.{name} must be >= 0 kg, got {getattr(self, name)}")
-        for name in ("I_c", "I_w", "I_m"):
-            if getattr(self, name) < 0.0:
-                raise ValueError(
-                    f"RobotParams.{name} must be >= 0 kg m^2, got {getattr(self, name)}"
-                )
+        check_fields(self)
         m11, m12 = mass_matrix_entries(
             self.R, self.L, self.d, self.m_c, self.m_w, self.I_c, self.I_w, self.I_m
         )

@@ -34,7 +34,7 @@ a :class:`~formation_lib.control.kanayama.Kanayama` with per-robot gains), with 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 
 import numpy as np
 
@@ -64,7 +64,7 @@ from formation_lib.sim.result import (
     SimulationMetrics,
     SimulationResult,
 )
-from formation_lib.sim.spec import ENGINES, RunSpec
+from formation_lib.sim.spec import ENGINES, RunSpec, run_spec_signature
 
 __all__ = ["ENGINES", "ClosedLoop", "RunSpec", "simulate", "run", "SimulationResult",
            "SimulationMetrics", "SimulationDiverged"]
@@ -307,29 +307,8 @@ def _integrate_sampled(loop: ClosedLoop, reference, x: np.ndarray, n_steps: int,
     return x, held
 
 
-def simulate(
-    reference,
-    controller: Callable | None = None,
-    *,
-    robot: RobotParams | None = None,
-    model: RobotParams | None = None,
-    pid: PidGains | None = None,
-    t_final: float = 60.0,
-    dt: float = 1e-3,
-    initial_error=None,
-    initial_pose=None,
-    initial_wheel_speeds: str | np.ndarray = "reference",
-    wheel_limit: float | None = 15.0,
-    wheel_limit_policy: str = "scale",
-    dynamics: bool = True,
-    record_every: int = 1,
-    progress: bool = False,
-    engine: str = "auto",
-    record: str | Sequence[str] = "all",
-    control_period: float | None = None,
-    wheel_speed_noise: float | np.ndarray = 0.0,
-    seed: int | np.random.Generator | None = None,
-) -> SimulationResult | SimulationMetrics:
+def simulate(reference, controller: Callable | None = None, **options
+             ) -> SimulationResult | SimulationMetrics:
     """Simulate the closed loop of ``reference.n_robots`` robots with fixed-step RK4.
 
     Parameters
@@ -445,13 +424,17 @@ def simulate(
         100 x the wheel limit, position errors past 100 x what the robot could travel):
         time, robot and quantity named.
     """
-    return run(RunSpec(
-        reference=reference, controller=controller, robot=robot, model=model, pid=pid,
-        t_final=t_final, dt=dt, initial_error=initial_error, initial_pose=initial_pose,
-        initial_wheel_speeds=initial_wheel_speeds, wheel_limit=wheel_limit,
-        wheel_limit_policy=wheel_limit_policy, dynamics=dynamics,
-        record_every=record_every, progress=progress, engine=engine, record=record,
-        control_period=control_period, wheel_speed_noise=wheel_speed_noise, seed=seed))
+    unknown = sorted(set(options) - _OPTIONS)
+    if unknown:
+        raise TypeError(f"simulate() got an unexpected keyword argument {unknown[0]!r}; it "
+                        f"accepts {', '.join(sorted(_OPTIONS))}")
+    return run(RunSpec(reference=reference, controller=controller, **options))
+
+
+# simulate's parameters, defaults and annotations are RunSpec's fields (one declaration):
+# reference and controller positional, the others keyword-only
+simulate.__signature__ = run_spec_signature()
+_OPTIONS = frozenset(simulate.__signature__.parameters) - {"reference", "controller"}
 
 
 def run(spec: RunSpec) -> SimulationResult | SimulationMetrics:

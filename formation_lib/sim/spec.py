@@ -11,6 +11,7 @@ builds one and runs it.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -20,6 +21,7 @@ import numpy as np
 from formation_lib._array import is_real
 from formation_lib.control.kanayama import Kanayama
 from formation_lib.control.pid import PidGains
+from formation_lib.paper import PAPER, SCENARIO
 from formation_lib.robot.kinematics import WHEEL_LIMIT_POLICIES, wheel_speeds
 from formation_lib.robot.params import RobotParams
 from formation_lib.robot.posture import pose_from_error, posture_error
@@ -27,10 +29,9 @@ from formation_lib.sim import arguments as _args
 from formation_lib.sim.envelope import Envelope, envelope_bounds, largest_stable_step
 from formation_lib.sim.result import TRACE_FIELDS, StepTooLarge
 
-__all__ = ["RunSpec", "ENGINES", "TRACE_FIELDS"]
+__all__ = ["RunSpec", "ENGINES", "TRACE_FIELDS", "run_spec_signature"]
 
 ENGINES = ("auto", "numpy", "numba")
-
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -46,6 +47,9 @@ class RunSpec:
     ``eta0`` (n, 2), ``record_fields`` (None for every signal, ``"metrics"``, or a frozenset of
     signal names), ``steps_per_sample`` (steps per control period, None when continuous),
     ``noise_std`` (n,) [rad/s].
+
+    The numeric fields carry their unit as field metadata (``{"unit": ...}``), read by the
+    sweep's parameter table (:data:`formation_lib.studies.sweep.PARAMETERS`).
     """
 
     reference: object
@@ -53,20 +57,20 @@ class RunSpec:
     robot: RobotParams | None = None
     model: RobotParams | None = None
     pid: PidGains | None = None
-    t_final: float = 60.0
-    dt: float = 1e-3
+    t_final: float = field(default=PAPER.t_final, metadata={"unit": "s"})
+    dt: float = field(default=SCENARIO.dt, metadata={"unit": "s"})
     initial_error: object = None
     initial_pose: object = None
     initial_wheel_speeds: str | np.ndarray = "reference"
-    wheel_limit: float | None = 15.0
+    wheel_limit: float | None = field(default=PAPER.wheel_limit, metadata={"unit": "rad/s"})
     wheel_limit_policy: str = "scale"
     dynamics: bool = True
-    record_every: int = 1
+    record_every: int = field(default=1, metadata={"unit": "steps"})
     progress: bool | str = False
     engine: str = "auto"
     record: str | Sequence[str] = "all"
-    control_period: float | None = None
-    wheel_speed_noise: float | np.ndarray = 0.0
+    control_period: float | None = field(default=None, metadata={"unit": "s"})
+    wheel_speed_noise: float | np.ndarray = field(default=0.0, metadata={"unit": "rad/s"})
     seed: int | np.random.Generator | None = None
 
     n_steps: int = field(init=False)
@@ -252,3 +256,20 @@ def _record_fields(record) -> str | frozenset | None:
         raise ValueError(f"record must be 'all', 'metrics' or a non-empty sequence of "
                          f"{TRACE_FIELDS}, got {record!r}")
     return chosen
+
+
+def run_spec_signature() -> inspect.Signature:
+    """:func:`~formation_lib.sim.simulate.simulate`'s signature, built from the fields.
+
+    ``reference`` and ``controller`` positional-or-keyword, every other field keyword-only,
+    each with :class:`RunSpec`'s default and annotation, so the two cannot drift apart.
+    """
+    params = []
+    for f in dataclasses.fields(RunSpec):
+        if not f.init:
+            continue
+        kind = (inspect.Parameter.POSITIONAL_OR_KEYWORD if f.name in ("reference", "controller")
+                else inspect.Parameter.KEYWORD_ONLY)
+        default = inspect.Parameter.empty if f.default is dataclasses.MISSING else f.default
+        params.append(inspect.Parameter(f.name, kind, default=default, annotation=f.type))
+    return inspect.Signature(params, return_annotation="SimulationResult | SimulationMetrics")

@@ -40,9 +40,11 @@ from typing import ClassVar
 
 import numpy as np
 
-from formation_lib._array import is_real
 from formation_lib.analysis.metrics import settling_time
+from formation_lib.checks import POSITIVE, real, real_pair
+from formation_lib.paper import PAPER, SCENARIO
 from formation_lib.sim.result import SimulationResult
+from formation_lib.viz.basin_plots import basin_figures, plot_basin
 
 __all__ = ["PLANES", "BasinOutcome", "BASIN_CONTROLLERS", "BasinMap", "basin_design", "basin_map",
            "plot_basin", "basin_study", "basin_figures", "basin_report"]
@@ -53,24 +55,7 @@ PLANES = {"ey_etheta": (1, 2), "ex_ey": (0, 1)}
 
 BASIN_CONTROLLERS = ("pdc", "kanayama-lmi", "kanayama")
 
-_LABELS = ("$e_x$ [m]", "$e_y$ [m]", r"$e_\theta$ [rad]")
 _NAMES = ("e_x", "e_y", "e_theta")
-
-
-def _positive(name: str, value) -> float:
-    if isinstance(value, bool) or not is_real(value) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return float(value)
-
-
-def _range(name: str, value) -> tuple[float, float]:
-    try:
-        lo, hi = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a (low, high) pair, got {value!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-        raise ValueError(f"{name} must be finite with low < high, got {value!r}")
-    return lo, hi
 
 
 # --- basins of attraction -----------------------------------------------------------------------
@@ -169,7 +154,8 @@ class BasinMap:
         return out
 
 
-def basin_design(controller: str, radius: float = 2.0, speed: float = 0.5):
+def basin_design(controller: str, *, radius: float = SCENARIO.radius,
+                 speed: float = SCENARIO.speed):
     """The kinematic law called ``controller`` and its certificate, for a circle run.
 
     Returns ``(law, design)``: ``design`` is the :class:`~formation_lib.control.pdc.PdcDesign` or
@@ -212,8 +198,8 @@ def _grid(plane: str, x_range, y_range, n, fixed) -> tuple[tuple[int, int], np.n
         raise ValueError(f"fixed must be 3 finite numbers (e_x [m], e_y [m], e_theta [rad]), "
                          f"got {fixed!r}")
     axes = PLANES[plane]
-    x = np.linspace(*_range("x_range", x_range), nx)
-    y = np.linspace(*_range("y_range", y_range), ny)
+    x = np.linspace(*real_pair("x_range", x_range, strict=True), nx)
+    y = np.linspace(*real_pair("y_range", y_range, strict=True), ny)
     e0 = np.broadcast_to(fixed, (ny, nx, 3)).copy()
     e0[..., axes[0]] = x[None, :]
     e0[..., axes[1]] = y[:, None]
@@ -251,12 +237,12 @@ class BasinOutcome:
         return dict(zip(self.columns, (settle, pos, head, sat), strict=True))
 
 
-def basin_map(controller: str = "pdc", plane: str = "ey_etheta",
+def basin_map(controller: str = "pdc", *, plane: str = "ey_etheta",
               x_range: Sequence[float] = (-4.0, 4.0),
               y_range: Sequence[float] = (-math.pi, math.pi), n: int | Sequence[int] = 25,
               fixed: Sequence[float] = (0.0, 0.0, 0.0), t_final: float = 20.0,
-              dt: float = 2e-3, radius: float = 2.0, speed: float = 0.5,
-              wheel_limit: float = 15.0, dynamics: bool = True, record_every: int = 50,
+              dt: float = 2e-3, radius: float = SCENARIO.radius, speed: float = SCENARIO.speed,
+              wheel_limit: float = PAPER.wheel_limit, dynamics: bool = True, record_every: int = 50,
               position_tol: float = 0.01, heading_tol: float = 0.01,
               compare_unlimited: bool = False, engine: str = "auto",
               chunk_size: int | None = None, client=None, scheduler_address: str | None = None,
@@ -309,12 +295,13 @@ def basin_map(controller: str = "pdc", plane: str = "ey_etheta",
     """
     from formation_lib.studies.sweep import SweepGrid, sweep
 
-    t_final = _positive("t_final", t_final)
-    wheel_limit = _positive("wheel_limit", wheel_limit)
-    position_tol = _positive("position_tol", position_tol)
-    heading_tol = _positive("heading_tol", heading_tol)
+    t_final = real("t_final", t_final, POSITIVE)
+    wheel_limit = real("wheel_limit", wheel_limit, POSITIVE)
+    position_tol = real("position_tol", position_tol, POSITIVE)
+    heading_tol = real("heading_tol", heading_tol, POSITIVE)
     axes, x, y, e0 = _grid(plane, x_range, y_range, n, fixed)
-    _, design = basin_design(controller, _positive("radius", radius), _positive("speed", speed))
+    _, design = basin_design(controller, radius=real("radius", radius, POSITIVE),
+                             speed=real("speed", speed, POSITIVE))
     flat = e0.reshape(-1, 3)
     # the limited map's points first, then (compare_unlimited) the same points without limit
     grid = SweepGrid.product(
@@ -349,76 +336,8 @@ def basin_map(controller: str = "pdc", plane: str = "ey_etheta",
         parameters=params)
 
 
-def _edges(v: np.ndarray) -> np.ndarray:
-    mid = 0.5 * (v[1:] + v[:-1])
-    return np.concatenate(([2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]))
-
-
-def _overlay(ax, basin: BasinMap) -> None:
-    """Certified set's slice through the grid plane, region box, and the basin's boundary."""
-    i, j = basin.axes
-    if basin.P is not None:
-        gx = np.linspace(basin.x[0], basin.x[-1], 400)
-        gy = np.linspace(basin.y[0], basin.y[-1], 400)
-        e = np.broadcast_to(basin.initial_error[0, 0], (400, 400, 3)).copy()
-        e[..., i] = gx[None, :]
-        e[..., j] = gy[:, None]
-        level = np.einsum("...a,ab,...b->...", e, basin.P, e)
-        inside = np.all(np.abs(e) <= basin.region_half_widths, axis=-1)
-        # the certificate is the level set intersected with the region (PdcDesign.certifies)
-        ax.contour(gx, gy, np.where(inside, level, 2.0), levels=[1.0], colors="k",
-                   linewidths=1.0)
-        hw = basin.region_half_widths
-        ax.plot([-hw[i], hw[i], hw[i], -hw[i], -hw[i]], [-hw[j], -hw[j], hw[j], hw[j], -hw[j]],
-                ":", color="k", lw=0.8)
-    if basin.converged.any() and not basin.converged.all():
-        ax.contour(basin.x, basin.y, basin.converged.astype(float), levels=[0.5],
-                   colors="#c23b22", linewidths=0.8)
-    broken = basin.broken_by_saturation
-    if broken is not None and broken.any():
-        yy, xx = np.nonzero(broken)
-        ax.plot(basin.x[xx], basin.y[yy], "x", color="#c23b22", ms=3, mew=0.6)
-
-
-def plot_basin(basin: BasinMap, axes=None):
-    """Settling-time map and time-at-the-wheel-limit map, with the certificate on top.
-
-    Left: settling time [s] (grey where not converged by ``t_final``). Right: time at the
-    wheel-speed limit [s]. On both: the certified set's slice through the grid plane (solid
-    black, for the certified designs), the design region (dotted), the boundary of the
-    converged set (red) and the points broken by saturation (red x, with
-    ``compare_unlimited``). Returns the two Axes.
-    """
-    import matplotlib.pyplot as plt
-
-    if axes is None:
-        _, axes = plt.subplots(1, 2, figsize=(7.0, 3.0), constrained_layout=True)
-    xe, ye = _edges(basin.x), _edges(basin.y)
-    settle = np.ma.masked_invalid(np.where(basin.converged, basin.settling_time, np.nan))
-    cmap = plt.get_cmap("viridis").with_extremes(bad="#d0d0d0")
-    # rasterized: a 100 x 100 mesh as vector cells makes a 4 MB SVG; as one embedded image, small
-    mesh = axes[0].pcolormesh(xe, ye, settle, cmap=cmap, shading="flat", rasterized=True)
-    plt.colorbar(mesh, ax=axes[0], label="settling time [s]")
-    mesh = axes[1].pcolormesh(xe, ye, basin.saturated_time, cmap="magma", shading="flat",
-                              rasterized=True)
-    plt.colorbar(mesh, ax=axes[1], label="time at the wheel limit [s]")
-    s = basin.summary()
-    cert = ("" if basin.certified is None
-            else f", certified {100 * s['certified_fraction_of_converged']:.1f} % of converged")
-    axes[0].set_title(f"{basin.controller}: converged {100 * s['converged_fraction']:.1f} %"
-                      f"{cert}", fontsize=7)
-    axes[1].set_title(f"{basin.controller}: wheel limit {basin.parameters['wheel_limit']:g} "
-                      f"rad/s, t_final {basin.parameters['t_final']:g} s", fontsize=7)
-    for ax in axes:
-        _overlay(ax, basin)
-        ax.set_xlabel(_LABELS[basin.axes[0]])
-        ax.set_ylabel(_LABELS[basin.axes[1]])
-        ax.grid(False)
-    return axes
-
-
 def basin_study(controllers: Sequence[str] = ("pdc", "kanayama"),
-                planes: Mapping[str, Sequence[Sequence[float]]] | None = None,
+                *, planes: Mapping[str, Sequence[Sequence[float]]] | None = None,
                 **kwargs) -> tuple[BasinMap, ...]:
     """:func:`basin_map` for every plane and controller (one batch each, planes first).
 
@@ -430,32 +349,11 @@ def basin_study(controllers: Sequence[str] = ("pdc", "kanayama"),
                "ex_ey": ((-4.0, 4.0), (-4.0, 4.0))} if planes is None else planes)
     if not controllers or not planes:
         raise ValueError("controllers and planes must both be non-empty")
-    return tuple(basin_map(c, plane, x_range=rng[0], y_range=rng[1], **kwargs)
+    return tuple(basin_map(c, plane=plane, x_range=rng[0], y_range=rng[1], **kwargs)
                  for plane, rng in planes.items() for c in controllers)
 
 
-def basin_figures(basins: Sequence[BasinMap], output_dir: str | os.PathLike,
-                  prefix: str = "figs_basin") -> list:
-    """:func:`plot_basin` of every map, saved as ``<prefix>_<plane>_<controller>``.
-
-    E.g. ``figs_basin_ey_etheta_pdc.png`` (and ``.svg``). Returns the figures.
-    """
-    import matplotlib.pyplot as plt
-
-    from formation_lib.viz import plotting
-
-    plotting.use_paper_style()
-    figs = []
-    for b in basins:
-        axes = plot_basin(b)
-        name = f"{prefix}_{b.plane}_{b.controller.replace('-', '_')}"
-        plotting.save_figure(axes[0].figure, name, output_dir)
-        figs.append(axes[0].figure)
-    plt.show()
-    return figs
-
-
-def basin_report(basins: Sequence[BasinMap], run_name: str, parameters: Mapping[str, object],
+def basin_report(basins: Sequence[BasinMap], *, run_name: str, parameters: Mapping[str, object],
                  output_dir: str | os.PathLike) -> str:
     """Write ``output_dir/metrics/<run_name>.json`` and return the claims beside the numbers."""
     from formation_lib.studies.experiments import write_metrics

@@ -62,6 +62,7 @@ from formation_lib.robot.posture import wrap_angle
 from formation_lib.robot.presets import PRESETS
 from formation_lib.sim.result import SimulationDiverged
 from formation_lib.sim.simulate import simulate
+from formation_lib.viz import calibration_plots
 
 __all__ = [
     "Target", "TARGETS", "SCENARIO_KEYS", "SOUND_DEFAULT", "SEARCH_SPACE", "PAPER_LIKE",
@@ -226,7 +227,7 @@ def check_scenario(scenario: Mapping[str, object]) -> dict:
     return s
 
 
-def pid_gains(pole: float, derivative_filter: float, kd: float = 0.05) -> PidGains:
+def pid_gains(pole: float, *, derivative_filter: float, kd: float = 0.05) -> PidGains:
     """Eq. (24)'s gains with a closed-loop double pole at ``-pole`` [rad/s].
 
     With an exact model, ``(1 + K_d) z'' + K_p z' + K_i z = 0`` (see
@@ -252,7 +253,7 @@ def _draw(rng: np.random.Generator, spec):
     return spec[int(rng.integers(len(spec)))]
 
 
-def sample_scenarios(n: int, seed: int, space: Mapping[str, object] = SEARCH_SPACE
+def sample_scenarios(n: int, *, seed: int, space: Mapping[str, object] = SEARCH_SPACE
                      ) -> list[dict]:
     """``n`` scenarios drawn from ``space`` with ``numpy.random.default_rng(seed)``.
 
@@ -280,7 +281,7 @@ def sample_scenarios(n: int, seed: int, space: Mapping[str, object] = SEARCH_SPA
     return out
 
 
-def refine_scenarios(best: Sequence[Mapping[str, object]], n_each: int, seed: int,
+def refine_scenarios(best: Sequence[Mapping[str, object]], n_each: int, *, seed: int,
                      spread: float = 0.25, resample: float = 0.2,
                      space: Mapping[str, object] = SEARCH_SPACE) -> list[dict]:
     """Neighbours of the ``best`` scenarios: a local second stage of the search.
@@ -310,7 +311,7 @@ def refine_scenarios(best: Sequence[Mapping[str, object]], n_each: int, seed: in
 # --- evaluation ---------------------------------------------------------------------------------
 
 
-def aligned_follower_error(reference: FormationReference, base_error=(0.0, 0.0, 0.0)
+def aligned_follower_error(reference: FormationReference, *, base_error=(0.0, 0.0, 0.0)
                            ) -> np.ndarray:
     """Initial errors (n, 3) placing every follower with the leader's heading at t = 0.
 
@@ -330,7 +331,7 @@ def _formation(s: Mapping[str, object]) -> FormationReference:
 
 def _formation_error(s: Mapping[str, object], ref: FormationReference, base) -> np.ndarray:
     if s["follower_heading"] == "leader":
-        return aligned_follower_error(ref, base)
+        return aligned_follower_error(ref, base_error=base)
     return np.tile(np.asarray(base, dtype=float), (ref.n_robots, 1))
 
 
@@ -367,7 +368,7 @@ def _group_key(s: Mapping[str, object]) -> tuple:
 def _run_group(key, members: list[dict], t_final: float, dt: float) -> list[dict]:
     """One simulate call for the single robots and one for the formations of a group."""
     robot = PRESETS[key[0]].params
-    pid = pid_gains(key[1], key[2])
+    pid = pid_gains(key[1], derivative_filter=key[2])
     common = dict(robot=robot, pid=pid, t_final=t_final, dt=dt, record="metrics",
                   wheel_limit_policy=key[3])
     # single robot: [without, with] initial error per scenario
@@ -417,7 +418,7 @@ def _failed(s: dict, status: str) -> dict:
     return dict(scenario=s, status=status, values={t.key: math.nan for t in TARGETS})
 
 
-def evaluate(scenarios: Sequence[Mapping[str, object]], t_final: float = 60.0,
+def evaluate(scenarios: Sequence[Mapping[str, object]], *, t_final: float = 60.0,
              dt: float = 1e-3, progress: bool = False) -> list[dict]:
     """Run every scenario (single robot and formation, with and without initial error).
 
@@ -481,7 +482,7 @@ def assess(row: Mapping[str, object]) -> dict:
     return dict(deficits=deficits, ratios=ratios, score=score, joint=score == 0.0)
 
 
-def search(n: int = 64, seed: int = 0, refine: int = 2, n_each: int = 8, top: int = 8,
+def search(n: int = 64, *, seed: int = 0, refine: int = 2, n_each: int = 8, top: int = 8,
            t_final: float = 60.0, dt: float = 1e-3, include_default: bool = True,
            progress: bool = False) -> list[dict]:
     """Sampled search with ``refine`` local stages around the ``top`` best scenarios.
@@ -497,14 +498,14 @@ def search(n: int = 64, seed: int = 0, refine: int = 2, n_each: int = 8, top: in
         Every evaluated row (:func:`evaluate`) with ``stage`` and :func:`assess`'s fields.
     """
     first = ([dict(SOUND_DEFAULT)] if include_default else []) + [dict(PAPER_LIKE)]
-    scenarios = first + sample_scenarios(n, seed)
+    scenarios = first + sample_scenarios(n, seed=seed)
     rows = []
     for stage in range(refine + 1):
         if stage > 0:
             ranked = sorted((r for r in rows if r["status"] == "ok"),
                             key=lambda r: (r["score"], _sort_key(r["scenario"])))
             scenarios = refine_scenarios([r["scenario"] for r in ranked[:top]], n_each,
-                                         seed + stage)
+                                         seed=seed + stage)
         for r in evaluate(scenarios, t_final=t_final, dt=dt, progress=progress):
             r.update(stage=stage, **assess(r))
             rows.append(r)
@@ -531,7 +532,7 @@ _SHORT = {
 }
 
 
-def summarise(rows: Sequence[Mapping[str, object]], max_conflict: int = 3) -> dict:
+def summarise(rows: Sequence[Mapping[str, object]], *, max_conflict: int = 3) -> dict:
     """Which targets are met, alone and together, over the searched rows.
 
     Returns
@@ -603,7 +604,7 @@ def _fmt_ratio(x: float, paper: float | None = None) -> str:
     return format_value(float(x))
 
 
-def format_search_table(rows: Sequence[Mapping[str, object]], top: int = 10) -> str:
+def format_search_table(rows: Sequence[Mapping[str, object]], *, top: int = 10) -> str:
     """The ``top`` lowest-score rows: their choices and each target's ratio value/paper."""
     ok = sorted((r for r in rows if r["status"] == "ok"),
                 key=lambda r: (r["score"], _sort_key(r["scenario"])))[:top]
@@ -668,7 +669,7 @@ def _bounds_hold(row: Mapping[str, object]) -> bool:
                for t in TARGETS)
 
 
-def radius_sweep(config: Mapping[str, object], radii: Sequence[float], t_final: float = 60.0,
+def radius_sweep(config: Mapping[str, object], radii: Sequence[float], *, t_final: float = 60.0,
                  dt: float = 1e-3) -> list[dict]:
     """:func:`evaluate` of ``config`` with each circle radius of ``radii`` [m] (one batch)."""
     rows = evaluate([dict(config, radius=float(r)) for r in radii], t_final=t_final, dt=dt)
@@ -734,7 +735,7 @@ EXPERIMENTS = ("single_no_initial_error", "single_initial_error", "formation_no_
 """The paper's four experiments (the keys of :data:`~formation_lib.analysis.claims.CLAIMS`)."""
 
 
-def paper_like_runs(config: Mapping[str, object] = PAPER_LIKE, t_final: float = 60.0,
+def paper_like_runs(config: Mapping[str, object] = PAPER_LIKE, *, t_final: float = 60.0,
                     dt: float = 1e-3, experiments: Sequence[str] = EXPERIMENTS,
                     progress: bool = False) -> dict:
     """The paper's experiments with ``config``, through :mod:`formation_lib.studies.experiments`.
@@ -759,7 +760,7 @@ def paper_like_runs(config: Mapping[str, object] = PAPER_LIKE, t_final: float = 
     robot = PRESETS[s["robot"]].params
     common = dict(t_final=t_final, dt=dt, radius=s["radius"], speed=s["speed"],
                   initial_wheel_speeds=s["start"], robot=robot,
-                  pid=pid_gains(s["pid_pole"], s["derivative_filter"]),
+                  pid=pid_gains(s["pid_pole"], derivative_filter=s["derivative_filter"]),
                   wheel_limit_policy=s["wheel_limit_policy"], progress=progress)
     if s["controller"] == "kanayama":
         controller = Kanayama(kanayama_gains(s))
@@ -802,48 +803,33 @@ def paper_like_claims(results: Mapping[str, object]) -> list[dict]:
 _BAND_COLOURS = {"F5 pos": "C0", "F5 ori": "C1", "F12 ori": "C2", "F9 max": "C3"}
 
 
-def plot_radius_sweep(rows: Sequence[Mapping[str, object]], ax=None, title: str | None = None):
+def plot_radius_sweep(rows: Sequence[Mapping[str, object]], ax=None, *, title: str | None = None):
     """Ratios value/paper of Figs. 5, 9 and 12's magnitudes against the circle radius.
 
     ``rows`` from :func:`radius_sweep`. The shaded band is the accepted ``[0.5, 1]`` of a bound
     that a transient should nearly reach; a radius where every curve is inside it meets all
-    three at once.
+    three at once (drawn by :func:`formation_lib.viz.calibration_plots.plot_ratio_curves`).
     """
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=(6.0, 3.6))
     radii = np.array([r["scenario"]["radius"] for r in rows])
     order = np.argsort(radii)
+    curves = []
     for t in TARGETS:
         label = _SHORT[t.key]
         if label not in _BAND_COLOURS:
             continue
         ratio = np.array([r["ratios"][t.key] for r in rows])[order]
-        ax.plot(radii[order], ratio, "o-", color=_BAND_COLOURS[label], ms=3,
-                label=f"{t.claim.figure} {t.claim.quantity}")
-    ax.axhspan(0.5, 1.0, color="0.85", zorder=0, label="accepted band [0.5, 1] of a bound")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("circle radius [m]")
-    ax.set_ylabel("reproduced / paper")
-    ax.legend(fontsize=7, loc="best")
-    if title:
-        ax.set_title(title)
-    return ax
+        curves.append((ratio, _BAND_COLOURS[label], f"{t.claim.figure} {t.claim.quantity}"))
+    return calibration_plots.plot_ratio_curves(radii[order], curves, ax, title=title)
 
 
-def plot_search(rows: Sequence[Mapping[str, object]], ax=None, title: str | None = None):
+def plot_search(rows: Sequence[Mapping[str, object]], ax=None, *, title: str | None = None):
     """Every completed scenario in the plane of Fig. 5's and Fig. 12's orientation ratios.
 
     Marker colour: the circle radius; filled: every other target met. The accepted box is
     ``[0.5, 1] x [0.5, 1]``; an empty box with filled points on both sides of it is the
-    conflict between the two claims.
+    conflict between the two claims (drawn by
+    :func:`formation_lib.viz.calibration_plots.plot_ratio_plane`).
     """
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=(5.4, 4.0))
     a = "single_no_initial_error:max_orientation_error_rad"
     b = "formation_no_initial_error:max_orientation_error_rad"
     ok = [r for r in rows if r["status"] == "ok"]
@@ -852,31 +838,9 @@ def plot_search(rows: Sequence[Mapping[str, object]], ax=None, title: str | None
     rad = np.array([r["scenario"]["radius"] for r in ok])
     others = np.array([all(r["deficits"][t.key] == 0.0 for t in TARGETS if t.key not in (a, b))
                        for r in ok])
-    norm, cmap = _log_norm(rad), plt.get_cmap("viridis")
-    sc = None
-    if (~others).any():  # hollow: some other target missed
-        ax.scatter(x[~others], y[~others], s=14, facecolors="none",
-                   edgecolors=cmap(norm(rad[~others])), linewidths=0.6)
-    if others.any():
-        sc = ax.scatter(x[others], y[others], c=rad[others], cmap=cmap, norm=norm, s=16)
-    ax.add_patch(plt.Rectangle((0.5, 0.5), 0.5, 0.5, fill=False, ec="k", lw=1.0))
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("Fig. 5 max orientation error / 4e-5 rad")
-    ax.set_ylabel("Fig. 12 max orientation error / 8e-2 rad")
-    from matplotlib.cm import ScalarMappable
-
-    ax.figure.colorbar(sc if sc is not None else ScalarMappable(norm, cmap), ax=ax,
-                       label="circle radius [m]")
-    if title:
-        ax.set_title(title)
-    return ax
-
-
-def _log_norm(values):
-    from matplotlib.colors import LogNorm
-
-    return LogNorm(vmin=float(np.min(values)), vmax=float(np.max(values)))
+    return calibration_plots.plot_ratio_plane(
+        x, y, rad, others, ax, title=title, xlabel="Fig. 5 max orientation error / 4e-5 rad",
+        ylabel="Fig. 12 max orientation error / 8e-2 rad")
 
 
 def side_by_side(default_rows: Sequence[Mapping[str, object]],

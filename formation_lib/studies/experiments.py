@@ -19,12 +19,18 @@ import numpy as np
 from formation_lib._array import is_real
 from formation_lib.analysis.claims import CLAIMS, evaluate_claims, format_claims_table, format_value
 from formation_lib.analysis.metrics import formation_metrics, tracking_metrics
+from formation_lib.checks import POSITIVE, real
 from formation_lib.control.certificate import CertificationStatus, uncertified
 from formation_lib.control.kanayama import Kanayama
+from formation_lib.paper import PAPER, SCENARIO
 from formation_lib.reference.curves import circle
 from formation_lib.sim.result import SimulationResult
 from formation_lib.sim.simulate import simulate
-from formation_lib.viz import plotting
+from formation_lib.viz.figure_sets import (
+    formation_figures,
+    pdc_design_figures,
+    single_robot_figures,
+)
 
 __all__ = [
     "CONTROLLERS",
@@ -141,16 +147,11 @@ def _run_length(t_final) -> float:
         else 0.0
 
 
-def _check_positive(name: str, value) -> float:
-    if not is_real(value) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return float(value)
-
-
-def single_robot_run(initial_error: Sequence[float] = (0.0, 0.0, 0.0), t_final: float = 60.0,
-                     dt: float = 1e-3, radius: float = 2.0, speed: float = 0.5,
+def single_robot_run(initial_error: Sequence[float] = (0.0, 0.0, 0.0), *,
+                     t_final: float = PAPER.t_final, dt: float = SCENARIO.dt,
+                     radius: float = SCENARIO.radius, speed: float = SCENARIO.speed,
                      controller: str = "pdc", initial_wheel_speeds: str = "reference",
-                     wheel_limit: float = 15.0, progress: bool = False, *,
+                     wheel_limit: float = PAPER.wheel_limit, progress: bool = False,
                      robot=None, pid=None, wheel_limit_policy: str = "scale"
                      ) -> SimulationResult:
     """One robot on the clockwise circle (the paper's Figs. 4-10).
@@ -165,7 +166,7 @@ def single_robot_run(initial_error: Sequence[float] = (0.0, 0.0, 0.0), t_final: 
     :func:`~formation_lib.sim.simulate.simulate` (the paper-like configuration of
     :mod:`formation_lib.studies.calibration` sets them).
     """
-    ref = circle(radius=_check_positive("radius", radius), speed=_check_positive("speed", speed),
+    ref = circle(radius=real("radius", radius, POSITIVE), speed=real("speed", speed, POSITIVE),
                  names=("leader",))
     e0 = _starts(initial_error, 1)
     ctrl = resolve_controller(controller, ref, initial_error=e0, t_final=_run_length(t_final),
@@ -177,10 +178,11 @@ def single_robot_run(initial_error: Sequence[float] = (0.0, 0.0, 0.0), t_final: 
     return _with_status(result, certification_of(ctrl, controller))
 
 
-def formation_run(initial_error=None, t_final: float = 60.0, dt: float = 1e-3,
-                  radius: float = 2.0, speed: float = 0.5, controller: str = "pdc",
-                  reading: str = "offset", wheel_limit: float = 15.0,
-                  progress: bool = False, *, initial_wheel_speeds: str = "reference",
+def formation_run(initial_error=None, *, t_final: float = PAPER.t_final,
+                  dt: float = SCENARIO.dt, radius: float = SCENARIO.radius,
+                  speed: float = SCENARIO.speed, controller: str = "pdc",
+                  reading: str = "offset", wheel_limit: float = PAPER.wheel_limit,
+                  progress: bool = False, initial_wheel_speeds: str = "reference",
                   initial_heading="steady", robot=None, pid=None,
                   wheel_limit_policy: str = "scale") -> SimulationResult:
     """The leader and followers F1 (225 deg) and F2 (135 deg) at l = 1.0954 m (Figs. 11-14).
@@ -193,7 +195,7 @@ def formation_run(initial_error=None, t_final: float = 60.0, dt: float = 1e-3,
     """
     from formation_lib.sim.formation_run import formation_initial_error
 
-    ref = formation_reference(radius, speed, reading, initial_heading=initial_heading)
+    ref = formation_reference(radius, speed=speed, reading=reading, initial_heading=initial_heading)
     e0 = formation_initial_error(ref.names, initial_error)
     ctrl = resolve_controller(controller, ref, initial_error=e0, t_final=_run_length(t_final),
                               robot=robot)
@@ -204,7 +206,8 @@ def formation_run(initial_error=None, t_final: float = 60.0, dt: float = 1e-3,
     return _with_status(result, certification_of(ctrl, controller))
 
 
-def formation_reference(radius: float = 2.0, speed: float = 0.5, reading: str = "offset",
+def formation_reference(radius: float = SCENARIO.radius, *, speed: float = SCENARIO.speed,
+                        reading: str = "offset",
                         initial_heading="steady"):
     """The paper's formation on the clockwise circle: leader, F1 (225 deg), F2 (135 deg).
 
@@ -213,76 +216,9 @@ def formation_reference(radius: float = 2.0, speed: float = 0.5, reading: str = 
     """
     from formation_lib.reference.formation import FormationReference
 
-    leader = circle(radius=_check_positive("radius", radius),
-                    speed=_check_positive("speed", speed))
+    leader = circle(radius=real("radius", radius, POSITIVE),
+                    speed=real("speed", speed, POSITIVE))
     return FormationReference(leader, reading=reading, initial_heading=initial_heading)
-
-
-def _save(fig, name: str | None, output_dir) -> None:
-    if name:
-        # "paper_like/fig05_posture_error": a figure set in its own sub-folder
-        folder, _, stem = name.rpartition("/")
-        plotting.save_figure(fig, stem, Path(output_dir) / folder if folder else output_dir)
-
-
-def single_robot_figures(result: SimulationResult, figure_names: Mapping[str, str],
-                         output_dir: str | os.PathLike, title: str = "", *,
-                         robot=None) -> list:
-    """Trajectory, posture error, kinematic and dynamic velocity errors of the single robot.
-
-    ``figure_names`` maps ``trajectory``, ``posture_error``, ``kinematic_velocity_error`` and
-    ``dynamic_velocity_error`` to file stems (e.g. ``fig04_trajectory``); a missing key is not
-    saved (a stem may name a sub-folder, ``"paper_like/fig05_posture_error"``); ``robot``
-    (:class:`~formation_lib.robot.params.RobotParams`, default Fukao's) sizes the outlines: pass
-    the simulated robot. Returns the figures.
-    """
-    import matplotlib.pyplot as plt
-
-    plotting.use_paper_style()
-    figs = []
-    ax = plotting.plot_trajectory(result, params=robot, title=f"{title}: trajectory")
-    figs.append((ax.figure, "trajectory"))
-    axes = plotting.plot_posture_error(result, title=f"{title}: posture error")
-    figs.append((axes[0].figure, "posture_error"))
-    for kind in ("kinematic", "dynamic"):
-        axes = plotting.plot_velocity_errors(result, kind=kind,
-                                             title=f"{title}: {kind} velocity error")
-        figs.append((axes[0].figure, f"{kind}_velocity_error"))
-    for fig, key in figs:
-        _save(fig, figure_names.get(key), output_dir)
-    plt.show()
-    return [f for f, _ in figs]
-
-
-def formation_figures(result: SimulationResult, figure_names: Mapping[str, str],
-                      output_dir: str | os.PathLike, title: str = "",
-                      reference=None, *, robot=None) -> list:
-    """Formation geometry, trajectory and each follower's posture error (Figs. 2, 11-14).
-
-    ``figure_names`` maps ``geometry`` (drawn when ``reference`` is a formation reference),
-    ``trajectory`` and ``posture_error_<robot>`` to file stems; ``robot``
-    (:class:`~formation_lib.robot.params.RobotParams`, default Fukao's) sizes the outlines.
-    """
-    import matplotlib.pyplot as plt
-
-    from formation_lib.reference.formation import FormationReference
-
-    plotting.use_paper_style()
-    figs = []
-    if reference is not None and isinstance(reference, FormationReference):
-        ax = plotting.plot_formation_geometry(reference, params=robot)
-        figs.append((ax.figure, "geometry"))
-    ax = plotting.plot_trajectory(result, bodies=5, params=robot, title=f"{title}: formation")
-    figs.append((ax.figure, "trajectory"))
-    for name in result.names:
-        if name == "leader":
-            continue
-        axes = plotting.plot_posture_error(result, name, title=f"{title}: {name} posture error")
-        figs.append((axes[0].figure, f"posture_error_{name}"))
-    for fig, key in figs:
-        _save(fig, figure_names.get(key), output_dir)
-    plt.show()
-    return [f for f, _ in figs]
 
 
 def _jsonable(value):
@@ -307,7 +243,7 @@ def write_metrics(path: str | os.PathLike, payload: Mapping) -> Path:
     return path
 
 
-def report(result: SimulationResult, claims_key: str, run_name: str,
+def report(result: SimulationResult, claims_key: str, *, run_name: str,
            parameters: Mapping[str, object], output_dir: str | os.PathLike) -> str:
     """Metrics, the paper's claims with verdicts, written to ``output_dir/metrics/<run>.json``.
 
@@ -387,13 +323,13 @@ class PdcStudy:
         return float(np.max(self.lyapunov / bound))
 
 
-def pdc_design_study(design: str = "pdc", ex: float = 0.75, ey: float = 0.75,
+def pdc_design_study(design: str = "pdc", *, ex: float = 0.75, ey: float = 0.75,
                      etheta: float = 1.0, v_r: Sequence[float] = (0.2, 0.8),
                      w_r: Sequence[float] = (-0.25, -0.25), alpha: float = 0.15,
-                     initial_error: Sequence[float] | None = (0.0, -0.5, 0.0),
+                     initial_error: Sequence[float] | None = PAPER.initial_error,
                      mu: float | None = None, solver: str = "CLARABEL", n_trajectories: int = 8,
                      seed: int = 0, t_final: float = 30.0, dt: float = 0.005,
-                     radius: float = 2.0, speed: float = 0.5) -> PdcStudy:
+                     radius: float = SCENARIO.radius, speed: float = SCENARIO.speed) -> PdcStudy:
     """Design (``"pdc"`` or ``"kanayama-lmi"``), check, and simulate from inside the certificate.
 
     The region is ``|e_x| <= ex``, ``|e_y| <= ey`` [m], ``|e_theta| <= etheta`` [rad], with
@@ -431,32 +367,14 @@ def pdc_design_study(design: str = "pdc", ex: float = 0.75, ey: float = 0.75,
     # e = r L^-T u has e^T P e = r^2 for P = L L^T and a unit vector u
     chol = np.linalg.cholesky(result.P)
     e0 = radii * np.linalg.solve(chol.T, directions.T).T
-    ref = circle(radius=[_check_positive("radius", radius)] * n_trajectories,
-                 speed=_check_positive("speed", speed))
+    ref = circle(radius=[real("radius", radius, POSITIVE)] * n_trajectories,
+                 speed=real("speed", speed, POSITIVE))
     run = simulate(ref, result.controller(), t_final=t_final, dt=dt, initial_error=e0,
                    dynamics=False)
     return PdcStudy(design=result, literal=literal_verdict(), initial_errors=e0, time=run.time,
                     errors=run.posture_error, lyapunov=result.lyapunov(run.posture_error),
                     paper_start_certified=bool(result.certifies(np.array([0.0, -0.5, 0.0]))),
                     certification=status)
-
-
-def pdc_design_figures(study: PdcStudy, figure_names: Mapping[str, str],
-                       output_dir: str | os.PathLike) -> list:
-    """The certified set with the trajectories, and ``V(t)`` against the certified decay."""
-    import matplotlib.pyplot as plt
-
-    plotting.use_paper_style()
-    d = study.design
-    ax = plotting.plot_level_set(d.P, d.region.half_widths,
-                                 [study.errors[:, k] for k in range(study.errors.shape[1])],
-                                 title=f"certified set, {d.rules.n_rules} rules, "
-                                       f"alpha = {d.alpha:.3g} 1/s")
-    ax2 = plotting.plot_lyapunov_decay(study.time, study.lyapunov, d.alpha)
-    for fig, key in ((ax.figure, "level_set"), (ax2.figure, "lyapunov")):
-        _save(fig, figure_names.get(key), output_dir)
-    plt.show()
-    return [ax.figure, ax2.figure]
 
 
 def pdc_report(study: PdcStudy, run_name: str, parameters: Mapping[str, object],
@@ -569,8 +487,9 @@ def _certificate_payload(cert) -> dict[str, object] | None:
                 solver_margin_bound=cert.solver_bound, **checks)
 
 
-def compare_readings(initial_error=(0.0, -0.5, 0.0), t_final: float = 20.0, dt: float = 1e-3,
-                     radius: float = 2.0, speed: float = 0.5, controller: str = "pdc",
+def compare_readings(initial_error=PAPER.initial_error, *, t_final: float = 20.0,
+                     dt: float = SCENARIO.dt, radius: float = SCENARIO.radius,
+                     speed: float = SCENARIO.speed, controller: str = "pdc",
                      readings: Sequence[str] | None = None) -> str:
     """Which separation-bearing reading reproduces the paper's formation claims (Figs. 12-14).
 

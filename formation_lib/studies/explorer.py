@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import math
 
+from formation_lib.checks import POSITIVE, real
+from formation_lib.paper import PAPER, SCENARIO
 from formation_lib.reference.curves import circle
 from formation_lib.sim.result import SimulationResult
 from formation_lib.sim.simulate import simulate
-from formation_lib.studies.basins import _positive, basin_design
+from formation_lib.studies.basins import basin_design
+from formation_lib.viz import figure_sets
+from formation_lib.viz.figure_sets import explore_figure
 
 __all__ = ["EXPLORE_CONTROLLERS", "explore_run", "explore_summary", "explore_figure",
            "explore_widgets", "explore_view"]
@@ -16,10 +20,11 @@ __all__ = ["EXPLORE_CONTROLLERS", "explore_run", "explore_summary", "explore_fig
 EXPLORE_CONTROLLERS = ("kanayama", "pdc", "kanayama-lmi")
 
 
-def explore_run(e_x: float = 0.0, e_y: float = -0.5, e_theta: float = 0.0,
+def explore_run(*, e_x: float = 0.0, e_y: float = -0.5, e_theta: float = 0.0,
                 controller: str = "kanayama", kx: float = 2.0, ky: float = 16.0,
                 ktheta: float = 8.0, t_final: float = 10.0, dt: float = 2e-3,
-                radius: float = 2.0, speed: float = 0.5, wheel_limit: float = 15.0,
+                radius: float = SCENARIO.radius, speed: float = SCENARIO.speed,
+                wheel_limit: float = PAPER.wheel_limit,
                 engine: str = "auto") -> SimulationResult:
     """One robot on the clockwise circle from the initial error ``(e_x [m], e_y [m],
     e_theta [rad])``, with the dynamics and the wheel limit [rad/s] on.
@@ -32,10 +37,10 @@ def explore_run(e_x: float = 0.0, e_y: float = -0.5, e_theta: float = 0.0,
     if controller not in EXPLORE_CONTROLLERS:
         raise ValueError(f"controller must be one of {EXPLORE_CONTROLLERS}, got {controller!r}")
     if controller == "kanayama":
-        law = Kanayama(KanayamaGains(kx, ky, ktheta))
+        law = Kanayama(KanayamaGains(kx=kx, ky=ky, ktheta=ktheta))
     else:
-        law = basin_design(controller, _positive("radius", radius),
-                           _positive("speed", speed))[0]
+        law = basin_design(controller, radius=real("radius", radius, POSITIVE),
+                           speed=real("speed", speed, POSITIVE))[0]
     ref = circle(radius=radius, speed=speed, names=("robot",))
     return simulate(ref, law, t_final=t_final, dt=dt, initial_error=(e_x, e_y, e_theta),
                     wheel_limit=wheel_limit, record_every=10, engine=engine)
@@ -55,22 +60,7 @@ def explore_summary(result: SimulationResult) -> str:
             f"rad/s, about {sat:.2g} s at the wheel limit")
 
 
-def explore_figure(result: SimulationResult, title: str = ""):
-    """Path (with robot bodies) beside the three posture errors against time."""
-    import matplotlib.pyplot as plt
-
-    from formation_lib.viz import plotting
-
-    plotting.use_paper_style()
-    fig = plt.figure(figsize=(7.0, 3.2), constrained_layout=True)
-    grid = fig.add_gridspec(3, 2)
-    plotting.plot_trajectory(result, ax=fig.add_subplot(grid[:, 0]), bodies=5, title=title)
-    axes = [fig.add_subplot(grid[k, 1]) for k in range(3)]
-    plotting.plot_posture_error(result, axes=axes)
-    return fig
-
-
-def explore_widgets(e_x: float = 0.0, e_y: float = -0.5, e_theta: float = 0.0,
+def explore_widgets(*, e_x: float = 0.0, e_y: float = -0.5, e_theta: float = 0.0,
                     controller: str = "kanayama", kx: float = 2.0, ky: float = 16.0,
                     ktheta: float = 8.0) -> dict:
     """Sliders and a dropdown for :func:`explore_view`, starting at the given values."""
@@ -95,13 +85,12 @@ def explore_widgets(e_x: float = 0.0, e_y: float = -0.5, e_theta: float = 0.0,
     )
 
 
-def explore_view(e_x: float, e_y: float, e_theta: float, controller: str, kx: float,
+def explore_view(*, e_x: float, e_y: float, e_theta: float, controller: str, kx: float,
                  ky: float, ktheta: float, t_final: float = 10.0) -> SimulationResult:
     """Re-simulate and re-plot (the callback of ``ipywidgets.interactive_output``)."""
-    import matplotlib.pyplot as plt
-
-    result = explore_run(e_x, e_y, e_theta, controller, kx, ky, ktheta, t_final=t_final)
-    explore_figure(result, title=f"{controller}, e0 = ({e_x:.2f}, {e_y:.2f}, {e_theta:.2f})")
-    plt.show()
+    result = explore_run(e_x=e_x, e_y=e_y, e_theta=e_theta, controller=controller, kx=kx, ky=ky,
+                         ktheta=ktheta, t_final=t_final)
+    figure_sets.publish(explore_figure(result, title=f"{controller}, e0 = ({e_x:.2f}, "
+                                                     f"{e_y:.2f}, {e_theta:.2f})"), None, ".")
     print(explore_summary(result))
     return result

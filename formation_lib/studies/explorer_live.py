@@ -11,7 +11,6 @@ the region where its T-S model is exact is said in red in the figure and in the 
 
 from __future__ import annotations
 
-import io
 import math
 import time
 from dataclasses import dataclass
@@ -19,6 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_lib.analysis.claims import format_value
+from formation_lib.paper import SCENARIO
+from formation_lib.viz.explore_canvas import ExploreCanvas, break_wraps
 
 __all__ = ["CONTROLLERS", "ExploreState", "Explorer", "break_wraps", "region_note"]
 
@@ -26,20 +27,8 @@ CONTROLLERS = ("kanayama", "pdc", "kanayama-lmi")
 """The explorer's controllers (the LMI designs ignore the gain sliders)."""
 
 
-def break_wraps(angle: np.ndarray) -> np.ndarray:
-    """``angle`` [rad] as float with NaN inserted where it wraps by more than pi between two
-    samples, so a line plot shows a gap instead of a vertical line from +pi to -pi."""
-    a = np.asarray(angle, dtype=float).copy()
-    jumps = np.flatnonzero(np.abs(np.diff(a)) > math.pi)
-    return np.insert(a, jumps + 1, np.nan)
-
-
-def _time_with_gaps(t: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    jumps = np.flatnonzero(np.abs(np.diff(angle)) > math.pi)
-    return np.insert(np.asarray(t, dtype=float), jumps + 1, np.nan)
-
-
-def region_note(controller: str, e0, radius: float = 2.0, speed: float = 0.5) -> str:
+def region_note(controller: str, e0, *, radius: float = SCENARIO.radius,
+                speed: float = SCENARIO.speed) -> str:
     """Empty for a start the controller is designed for; else what it is outside of.
 
     For the LMI designs: outside the region where the T-S model is exact (``|e_x| <= ex``,
@@ -51,7 +40,7 @@ def region_note(controller: str, e0, radius: float = 2.0, speed: float = 0.5) ->
         return "hand-tuned gains: no certificate"
     from formation_lib.studies.basins import basin_design
 
-    _, design = basin_design(controller, radius, speed)
+    _, design = basin_design(controller, radius=radius, speed=speed)
     e = np.asarray(e0, dtype=float)
     half = np.asarray(design.region.half_widths, dtype=float)
     if np.any(np.abs(e) > half):
@@ -95,47 +84,12 @@ class Explorer:
         Resolution of the PNG the widget shows.
     """
 
-    def __init__(self, t_final: float = 10.0, radius: float = 2.0, speed: float = 0.5,
+    def __init__(self, t_final: float = 10.0, radius: float = SCENARIO.radius,
+                 speed: float = SCENARIO.speed,
                  dpi: int = 90):
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-
-        from formation_lib.viz import plotting
-
-        plotting.use_paper_style()
         self.t_final, self.radius, self.speed, self.dpi = t_final, radius, speed, dpi
-        # a Figure outside pyplot: the inline backend does not show or keep it
-        self.figure = Figure(figsize=(7.0, 3.2), dpi=dpi, layout="constrained")
-        FigureCanvasAgg(self.figure)
-        grid = self.figure.add_gridspec(3, 2)
-        self.ax_path = self.figure.add_subplot(grid[:, 0])
-        first = self.figure.add_subplot(grid[0, 1])
-        self.ax_err = [first] + [self.figure.add_subplot(grid[k, 1], sharex=first)
-                                 for k in (1, 2)]
-        # fewer tick labels: text layout is most of a redraw's cost (profiled)
-        from matplotlib.ticker import MaxNLocator
-
-        for ax in self.ax_err:
-            ax.yaxis.set_major_locator(MaxNLocator(3))
-        for ax in self.ax_err[:2]:
-            ax.tick_params(labelbottom=False)
-        (self._ref,) = self.ax_path.plot([], [], "--", color="0.5", lw=0.8, label="reference")
-        (self._path,) = self.ax_path.plot([], [], "-", color="C0", label="robot")
-        (self._start,) = self.ax_path.plot([], [], "o", color="C0", ms=3)
-        self.ax_path.set_aspect("equal", adjustable="datalim")
-        self.ax_path.set_xlabel("x [m]")
-        self.ax_path.set_ylabel("y [m]")
-        self.ax_path.legend(loc="upper right", fontsize=6)
-        labels = ("$e_x$ [m]", "$e_y$ [m]", r"$e_\theta$ [rad]")
-        self._err = []
-        for k, (ax, label) in enumerate(zip(self.ax_err, labels, strict=True)):
-            (line,) = ax.plot([], [], color=f"C{k}")
-            ax.set_ylabel(label)
-            ax.set_xlim(0.0, t_final)
-            self._err.append(line)
-        self.ax_err[-1].set_xlabel("time [s]")
-        self._note = self.ax_path.text(0.02, 0.02, "", color="tab:red", fontsize=6,
-                                       transform=self.ax_path.transAxes, va="bottom")
+        self.canvas = ExploreCanvas(t_final, dpi=dpi)
+        self.figure = self.canvas.figure
         self.last: ExploreState | None = None
 
     def update(self, e_x: float, e_y: float, e_theta: float, controller: str = "kanayama",
@@ -148,27 +102,15 @@ class Explorer:
         if controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
         t0 = time.perf_counter()
-        result = explore_run(e_x, e_y, e_theta, controller, kx, ky, ktheta,
+        result = explore_run(e_x=e_x, e_y=e_y, e_theta=e_theta, controller=controller, kx=kx,
+                             ky=ky, ktheta=ktheta,
                              t_final=self.t_final, radius=self.radius, speed=self.speed)
         t1 = time.perf_counter()
-        note = region_note(controller, (e_x, e_y, e_theta), self.radius, self.speed)
-        ref, pose = result.reference_pose[:, 0], result.pose[:, 0]
-        self._ref.set_data(ref[:, 0], ref[:, 1])
-        self._path.set_data(pose[:, 0], pose[:, 1])
-        self._start.set_data([pose[0, 0]], [pose[0, 1]])
-        self.ax_path.set_title(f"{controller}, e0 = ({e_x:.2f} m, {e_y:.2f} m, {e_theta:.2f} rad)")
-        err = result.posture_error[:, 0]
-        for k, (ax, line) in enumerate(zip(self.ax_err, self._err, strict=True)):
-            if k == 2:  # heading: a gap at the +-pi wrap, not a vertical line
-                line.set_data(_time_with_gaps(result.time, err[:, 2]), break_wraps(err[:, 2]))
-            else:
-                line.set_data(result.time, err[:, k])
-            ax.relim()
-            ax.autoscale_view(scalex=False)
-        self.ax_path.relim()
-        self.ax_path.autoscale_view()
-        warn = "OUTSIDE" in note
-        self._note.set_text(note.split(":")[0].replace(" the ", "\nthe ", 1) if warn else "")
+        note = region_note(controller, (e_x, e_y, e_theta), radius=self.radius, speed=self.speed)
+        self.canvas.show_run(result, title=f"{controller}, e0 = ({e_x:.2f} m, {e_y:.2f} m, "
+                                           f"{e_theta:.2f} rad)",
+                             note=note.split(":")[0].replace(" the ", "\nthe ", 1)
+                             if "OUTSIDE" in note else "")
         m = tracking_metrics(result)["robot"]
         sat = float(result.saturated[:, 0].mean() * (result.time[-1] - result.time[0]))
         summary = (f"max |p_e| = {format_value(m['max_position_error_m'])} m, final |p_e| = "
@@ -181,23 +123,8 @@ class Explorer:
         return self.last
 
     def png(self) -> bytes:
-        """The figure as PNG bytes (what the Image widget shows).
-
-        The first render lays the figure out (constrained layout); later ones keep that layout,
-        which halves a redraw (the layout solver is most of a draw), and encode the canvas
-        buffer directly with light compression (same bytes for the same figure).
-        """
-        from PIL import Image
-
-        canvas = self.figure.canvas
-        canvas.draw()
-        if self.figure.get_layout_engine() is not None:
-            self.figure.set_layout_engine("none")
-        width, height = canvas.get_width_height()
-        buf = io.BytesIO()
-        Image.frombuffer("RGBA", (width, height), canvas.buffer_rgba()).save(
-            buf, format="png", compress_level=1)
-        return buf.getvalue()
+        """The figure as PNG bytes (what the Image widget shows; :meth:`ExploreCanvas.png`)."""
+        return self.canvas.png()
 
     def widgets(self, e_x: float = 0.0, e_y: float = -0.5, e_theta: float = 0.0,
                 controller: str = "kanayama", kx: float = 2.0, ky: float = 16.0,

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from formation_lib.analysis.metrics import formation_metrics
+from formation_lib.checks import POSITIVE, real
+from formation_lib.paper import PAPER, SCENARIO
 from formation_lib.reference.curves import circle, lemniscate
 from formation_lib.reference.formation import FormationChange, FormationReference, FormationSpec
 from formation_lib.reference.shapes import (
@@ -25,7 +27,7 @@ from formation_lib.reference.shapes import (
 from formation_lib.sim.formation_run import formation_initial_error
 from formation_lib.sim.result import SimulationResult
 from formation_lib.sim.simulate import simulate
-from formation_lib.studies.basins import _positive
+from formation_lib.viz.figure_sets import formation_study_figures
 
 __all__ = ["FORMATION_RUNS", "formation_run_reference", "FormationRun", "formation_study",
            "formation_study_figures", "formation_study_report"]
@@ -49,8 +51,8 @@ _DESCRIPTIONS = {
 }
 
 
-def formation_run_reference(name: str, spacing: float = 2.5, circle_radius: float = 15.0,
-                            speed: float = 0.5, lemniscate_size: float = 25.0,
+def formation_run_reference(name: str, *, spacing: float = 2.5, circle_radius: float = 15.0,
+                            speed: float = SCENARIO.speed, lemniscate_size: float = 25.0,
                             lemniscate_period: float = 300.0, change_start: float = 10.0,
                             change_duration: float = 20.0):
     """The reference of the run called ``name`` (one of :data:`FORMATION_RUNS`).
@@ -63,9 +65,9 @@ def formation_run_reference(name: str, spacing: float = 2.5, circle_radius: floa
     """
     if name not in FORMATION_RUNS:
         raise ValueError(f"run must be one of {FORMATION_RUNS}, got {name!r}")
-    spacing = _positive("spacing", spacing)
-    lead = circle(radius=_positive("circle_radius", circle_radius),
-                  speed=_positive("speed", speed))
+    spacing = real("spacing", spacing, POSITIVE)
+    lead = circle(radius=real("circle_radius", circle_radius, POSITIVE),
+                  speed=real("speed", speed, POSITIVE))
     shapes = {"wedge": wedge, "line": line_abreast, "diamond": diamond, "column": column}
     kind = name.split("_")[0]
     if kind[:-1] in shapes:
@@ -74,19 +76,22 @@ def formation_run_reference(name: str, spacing: float = 2.5, circle_radius: floa
         behind = FormationSpec(((spacing, math.pi),))
         return ChainReference(lead, [("leader", wedge(3, spacing)), ("F1", behind),
                                      ("F2", behind), ("F3", behind)])
-    t0, dur = float(change_start), _positive("change_duration", change_duration)
+    t0, dur = float(change_start), real("change_duration", change_duration, POSITIVE)
     if name == "change_circle":
         return FormationReference(lead, FormationChange(wedge(5, spacing),
-                                                        line_abreast(5, spacing), t0, dur))
+                                                        line_abreast(5, spacing),
+                                                        t_start=t0, duration=dur))
     if name == "change_lemniscate":
-        lem = lemniscate(size=_positive("lemniscate_size", lemniscate_size),
-                         period=_positive("lemniscate_period", lemniscate_period))
+        lem = lemniscate(size=real("lemniscate_size", lemniscate_size, POSITIVE),
+                         period=real("lemniscate_period", lemniscate_period, POSITIVE))
         return FormationReference(lem, FormationChange(line_abreast(7, spacing),
-                                                       wedge(7, spacing), t0, dur))
+                                                       wedge(7, spacing),
+                                                       t_start=t0, duration=dur))
     # collision_circle: F1 sweeps 90 -> 270 deg at l = spacing, F2 sits at 180 deg just beyond
     start = FormationSpec(((spacing, math.pi / 2), (spacing + 0.1, math.pi)))
     end = FormationSpec(((spacing, 1.5 * math.pi), (spacing + 0.1, math.pi)))
-    return FormationReference(lead, FormationChange(start, end, t0, dur))
+    return FormationReference(lead, FormationChange(start, end, t_start=t0,
+                                                    duration=dur))
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,13 +130,14 @@ class FormationRun:
         return self.min_distance < self.safety_distance
 
 
-def formation_study(runs: Sequence[str] = FORMATION_RUNS, controller: str = "kanayama",
+def formation_study(runs: Sequence[str] = FORMATION_RUNS, *, controller: str = "kanayama",
                     t_final: float = 60.0, chain_t_final: float = 20.0, dt: float = 1e-3,
-                    initial_error: Sequence[float] | None = (0.0, -0.5, 0.0),
-                    spacing: float = 2.5, circle_radius: float = 15.0, speed: float = 0.5,
+                    initial_error: Sequence[float] | None = PAPER.initial_error,
+                    spacing: float = 2.5, circle_radius: float = 15.0,
+                    speed: float = SCENARIO.speed,
                     lemniscate_size: float = 25.0, lemniscate_period: float = 300.0,
                     change_start: float = 10.0, change_duration: float = 20.0,
-                    wheel_limit: float = 15.0, record_every: int = 20,
+                    wheel_limit: float = PAPER.wheel_limit, record_every: int = 20,
                     engine: str = "auto") -> tuple[FormationRun, ...]:
     """Simulate the named formation runs and measure every run's closest approach.
 
@@ -169,8 +175,10 @@ def formation_study(runs: Sequence[str] = FORMATION_RUNS, controller: str = "kan
         raise ValueError(f"runs must be a non-empty subset of {FORMATION_RUNS}, got {runs!r}")
     out = []
     for name in runs:
-        ref = formation_run_reference(name, spacing, circle_radius, speed, lemniscate_size,
-                                      lemniscate_period, change_start, change_duration)
+        ref = formation_run_reference(name, spacing=spacing, circle_radius=circle_radius,
+                                      speed=speed, lemniscate_size=lemniscate_size,
+                                      lemniscate_period=lemniscate_period,
+                                      change_start=change_start, change_duration=change_duration)
         e0 = formation_initial_error(ref.names, initial_error)
         duration = chain_t_final if name == "chain_circle" else t_final
         law = resolve_controller(controller, ref, initial_error=e0, t_final=duration)
@@ -187,52 +195,7 @@ def formation_study(runs: Sequence[str] = FORMATION_RUNS, controller: str = "kan
     return tuple(out)
 
 
-def formation_study_figures(study: Sequence[FormationRun], output_dir: str | os.PathLike,
-                            prefix: str = "figs_formation", gif_run: str | None = None,
-                            gif_duration: float = 6.0) -> list:
-    """One trajectory figure per run, the closest approaches against the safety distance, and
-    optionally an animated GIF of run ``gif_run``.
-
-    Files: ``<prefix>_<run>.png/.svg``, ``<prefix>_min_distance.png/.svg`` and
-    ``<prefix>_<gif_run>.gif`` in ``output_dir``. Returns the figures.
-    """
-    import matplotlib.pyplot as plt
-
-    from formation_lib.viz import plotting
-    from formation_lib.viz.animation import write_gif
-
-    plotting.use_paper_style()
-    figs = []
-    for run in study:
-        ax = plotting.plot_trajectory(run.result, bodies=3,
-                                      title=f"{run.name}: {run.description}")
-        ax.title.set_fontsize(6)
-        plotting.save_figure(ax.figure, f"{prefix}_{run.name}", output_dir)
-        figs.append(ax.figure)
-    fig, ax = plt.subplots(figsize=(plotting.COLUMN_WIDTH_IN, 0.25 * len(study) + 1.0))
-    dist = [run.min_distance for run in study]
-    colors = ["#c23b22" if run.collision_flagged else "#1f4e9c" for run in study]
-    ax.barh(range(len(study)), dist, color=colors)
-    ax.axvline(study[0].safety_distance, color="k", ls="--", lw=0.8,
-               label=f"safety distance {study[0].safety_distance:.2f} m")
-    ax.set_yticks(range(len(study)), [run.name for run in study])
-    ax.invert_yaxis()
-    ax.set_xlabel("min inter-robot distance [m]")
-    ax.legend(loc="lower right", fontsize=6)
-    plotting.save_figure(fig, f"{prefix}_min_distance", output_dir)
-    figs.append(fig)
-    if gif_run is not None:
-        chosen = [run for run in study if run.name == gif_run]
-        if not chosen:
-            raise ValueError(f"gif_run must be one of the study's runs "
-                             f"{[r.name for r in study]}, got {gif_run!r}")
-        write_gif(chosen[0].result, Path(output_dir) / f"{prefix}_{gif_run}.gif",
-                  duration=gif_duration, title=gif_run)
-    plt.show()
-    return figs
-
-
-def formation_study_report(study: Sequence[FormationRun], run_name: str,
+def formation_study_report(study: Sequence[FormationRun], *, run_name: str,
                            parameters: Mapping[str, object],
                            output_dir: str | os.PathLike) -> str:
     """Closest approach of every run and the collision check; writes ``metrics/<run>.json``.

@@ -303,7 +303,7 @@ class CertificateCheck:
         return -lower / positive_trace + 0.0  # + 0.0: no -0.0 in reports
 
 
-def check_certificate(maps: LmiMaps, certificate: DualCertificate, seed: int = 0
+def check_certificate(maps: LmiMaps, certificate: DualCertificate, *, seed: int = 0
                       ) -> CertificateCheck:
     """Re-check ``certificate`` against ``maps`` with numpy alone (see :class:`CertificateCheck`).
 
@@ -375,7 +375,7 @@ class _MarginProblem:
         return ConditionedMargin(float(kappa), float(self.t.value), status, eig), Z
 
 
-def conditioned_margins(maps: LmiMaps, kappas: Sequence[float] = KAPPAS,
+def conditioned_margins(maps: LmiMaps, *, kappas: Sequence[float] = KAPPAS,
                         solver: str = "CLARABEL"
                         ) -> tuple[tuple[ConditionedMargin, ...], DualCertificate | None]:
     """:class:`ConditionedMargin` for each ``kappa`` (>= 1), and the solver's multipliers.
@@ -398,10 +398,10 @@ def conditioned_margins(maps: LmiMaps, kappas: Sequence[float] = KAPPAS,
     return tuple(out), best
 
 
-def solver_certificate(maps: LmiMaps, kappa: float = KAPPAS[-1],
+def solver_certificate(maps: LmiMaps, *, kappa: float = KAPPAS[-1],
                        solver: str = "CLARABEL") -> DualCertificate | None:
     """The multipliers of the conditioned-margin problem at ``kappa`` (None if not optimal)."""
-    return conditioned_margins(maps, (kappa,), solver)[1]
+    return conditioned_margins(maps, kappas=(kappa,), solver=solver)[1]
 
 
 def structural_certificate(spec, maps: LmiMaps) -> DualCertificate:
@@ -486,7 +486,7 @@ class LiteralCertificate:
 
 
 def literal_certificate(spec, problem: LmiProblem | None = None,
-                        kappas: Sequence[float] = KAPPAS, gain_norm: float = 1e6
+                        *, kappas: Sequence[float] = KAPPAS, gain_norm: float = 1e6
                         ) -> LiteralCertificate:
     """Conditioned margins and both certificates for a ``LiteralSpec`` (about 10 s).
 
@@ -495,7 +495,7 @@ def literal_certificate(spec, problem: LmiProblem | None = None,
     """
     problem = cross_term_problem(spec) if problem is None else problem
     maps = lmi_maps(problem, spec.alpha)
-    margins, cert = conditioned_margins(maps, kappas, spec.solver)
+    margins, cert = conditioned_margins(maps, kappas=kappas, solver=spec.solver)
     kappa_max = max(float(k) for k in kappas)
     solver_check = None if cert is None else check_certificate(maps, cert)
     bound = None if solver_check is None else solver_check.margin_bound(kappa_max, gain_norm)

@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from formation_lib.analysis.claims import CLAIMS, evaluate_claims, format_claims_table, format_value
+from formation_lib.analysis.metrics import formation_metrics, tracking_metrics
+from formation_lib.viz import figure_sets, plotting
 
 __all__ = [
     "PAPER_SCENARIO",
@@ -114,7 +116,7 @@ def scenario_line(claims_key: str, parameters: Mapping[str, object]) -> str:
             f"claims ({', '.join(figs)}) are shown beside this run's numbers but not judged")
 
 
-def figure_title(claims_key: str, key: str, caption: str,
+def figure_title(claims_key: str, *, key: str, caption: str,
                  parameters: Mapping[str, object]) -> str:
     """``"Fig. 5: posture error"``, with ``" [radius = 3 m]"`` for what differs from the
     paper's scenario (``"as Fig. 5"`` then: it is not the paper's figure)."""
@@ -159,16 +161,7 @@ def certification_line(controller: str, reference, initial_error) -> str:
 
 
 def _finish(fig, key: str, figure_names: Mapping[str, str], output_dir, line: str):
-    import matplotlib.pyplot as plt
-
-    from formation_lib.viz import plotting
-
-    stem = figure_names.get(key)
-    if stem:
-        plotting.save_figure(fig, stem, output_dir)
-    print(line)
-    plt.show()
-    return fig
+    return figure_sets.publish(fig, figure_names.get(key), output_dir, line)
 
 
 def single_robot_figure(result, key: str, *, claims_key: str,
@@ -177,23 +170,20 @@ def single_robot_figure(result, key: str, *, claims_key: str,
     """One figure of the single robot (``key``: ``trajectory``, ``posture_error``,
     ``kinematic_velocity_error`` or ``dynamic_velocity_error``), titled with its paper figure
     number, saved as ``figure_names[key]`` when given, with its one-line summary printed."""
-    from formation_lib.analysis.metrics import tracking_metrics
-    from formation_lib.viz import plotting
-
     plotting.use_paper_style()
     robot = result.names[0]
     m = tracking_metrics(result)[robot]
     number = FIGURE_NUMBERS[claims_key].get(key, key)
     if key == "trajectory":
         ax = plotting.plot_trajectory(result, title=figure_title(
-            claims_key, key, "trajectory on the circle", parameters))
+            claims_key, key=key, caption="trajectory on the circle", parameters=parameters))
         line = (f"{number} trajectory: max |p_e| = {format_value(m['max_position_error_m'])} m,"
                 f" final |p_e| = {format_value(float(result.position_error[-1, 0]))} m, "
                 f"{settling_text(m['settling_time_s'], float(result.time[-1]))}")
         fig = ax.figure
     elif key == "posture_error":
         axes = plotting.plot_posture_error(result, title=figure_title(
-            claims_key, key, "posture error (eq. 10)", parameters))
+            claims_key, key=key, caption="posture error (eq. 10)", parameters=parameters))
         line = (f"{number} posture error: max |p_e| = "
                 f"{format_value(m['max_position_error_m'])} m, max |e_theta| = "
                 f"{format_value(m['max_orientation_error_rad'])} rad, steady |p_e| = "
@@ -202,7 +192,7 @@ def single_robot_figure(result, key: str, *, claims_key: str,
     elif key in ("kinematic_velocity_error", "dynamic_velocity_error"):
         kind = key.split("_")[0]
         axes = plotting.plot_velocity_errors(result, kind=kind, title=figure_title(
-            claims_key, key, f"{kind} velocity error", parameters))
+            claims_key, key=key, caption=f"{kind} velocity error", parameters=parameters))
         if kind == "kinematic":
             line = (f"{number} kinematic velocity error: max |w_r - w_d| = "
                     f"{format_value(m['max_kinematic_velocity_error'])} rad/s, steady "
@@ -228,9 +218,6 @@ def formation_figure(result, key: str, *, claims_key: str, parameters: Mapping[s
                      reference=None):
     """One figure of the formation (``geometry``, ``trajectory`` or ``posture_error_<robot>``),
     titled with its paper figure number, saved when named, with its one-line summary."""
-    from formation_lib.analysis.metrics import formation_metrics, tracking_metrics
-    from formation_lib.viz import plotting
-
     plotting.use_paper_style()
     number = FIGURE_NUMBERS[claims_key].get(key, key)
     metrics = tracking_metrics(result)
@@ -241,7 +228,7 @@ def formation_figure(result, key: str, *, claims_key: str, parameters: Mapping[s
         fig = ax.figure
     elif key == "trajectory":
         ax = plotting.plot_trajectory(result, bodies=5, title=figure_title(
-            claims_key, key, "formation", parameters))
+            claims_key, key=key, caption="formation", parameters=parameters))
         dist = formation_metrics(result)
         t_end = float(result.time[-1])
         line = (f"{number} trajectory: min distance between robots "
@@ -253,7 +240,7 @@ def formation_figure(result, key: str, *, claims_key: str, parameters: Mapping[s
         name = key[len("posture_error_"):]
         m = metrics[name]
         axes = plotting.plot_posture_error(result, name, title=figure_title(
-            claims_key, key, f"{name} posture error", parameters))
+            claims_key, key=key, caption=f"{name} posture error", parameters=parameters))
         line = (f"{number} {name} posture error: max |p_e| = "
                 f"{format_value(m['max_position_error_m'])} m, max |e_theta| = "
                 f"{format_value(m['max_orientation_error_rad'])} rad, steady |e_theta| = "
@@ -269,7 +256,7 @@ def formation_figure(result, key: str, *, claims_key: str, parameters: Mapping[s
 # --- the claims report --------------------------------------------------------------------------
 
 
-def claims_report(result, claims_key: str, run_name: str, parameters: Mapping[str, object],
+def claims_report(result, claims_key: str, *, run_name: str, parameters: Mapping[str, object],
                   output_dir: str | os.PathLike) -> str:
     """The paper's claims beside this run's numbers, judged only for the paper's scenario.
 

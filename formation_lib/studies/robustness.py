@@ -51,14 +51,18 @@ from pathlib import Path
 
 import numpy as np
 
-from formation_lib._array import is_real
 from formation_lib.analysis.metrics import BAND_FLOOR_M, tracking_metrics
-from formation_lib.control.pid import PidGains
+from formation_lib.checks import POSITIVE, Bounds, choice, integer, real
+from formation_lib.control.wheel_loop import critical_wheel_loop_gain, wheel_loop_radius
+from formation_lib.paper import PAPER, SCENARIO
 from formation_lib.reference.curves import circle
 from formation_lib.robot.params import RobotParams
 from formation_lib.sim.engine import METRIC_KEYS
 from formation_lib.sim.result import SimulationDiverged, StepTooLarge
 from formation_lib.sim.simulate import simulate
+from formation_lib.viz.robustness_plots import (
+    robustness_figures,
+)
 
 __all__ = [
     "MISMATCH_PARAMETERS",
@@ -97,13 +101,11 @@ def _factors(value) -> np.ndarray:
 
 
 def _spread(value) -> float:
-    if isinstance(value, bool) or not is_real(value) or not 0.0 <= value < 1.0:
-        raise ValueError(f"spread must be in [0, 1) (factors in [1 - spread, 1 + spread]), "
-                         f"got {value!r}")
-    return float(value)
+    # factors in [1 - spread, 1 + spread] must stay > 0
+    return real("spread", value, Bounds(ge=0.0, lt=1.0))
 
 
-def perturbed_robot(factors: Sequence[float], nominal: RobotParams | None = None
+def perturbed_robot(factors: Sequence[float], *, nominal: RobotParams | None = None
                     ) -> RobotParams:
     """``nominal`` with ``m_c, m_w, I_c, I_w, I_m, d`` multiplied by ``factors``.
 
@@ -122,10 +124,9 @@ def perturbed_robot(factors: Sequence[float], nominal: RobotParams | None = None
                                                               strict=True)})
 
 
-def mismatch_sample(n: int, spread: float = 0.3, seed: int = 0) -> np.ndarray:
+def mismatch_sample(n: int, *, spread: float = 0.3, seed: int = 0) -> np.ndarray:
     """``n`` factor vectors, each entry uniform in ``[1 - spread, 1 + spread]``, shape (n, 6)."""
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-        raise ValueError(f"n must be an integer >= 1, got {n!r}")
+    n = integer("n", n, low=1)
     spread = _spread(spread)
     rng = np.random.default_rng(seed)
     return 1.0 + spread * rng.uniform(-1.0, 1.0, size=(int(n), len(MISMATCH_PARAMETERS)))
@@ -145,66 +146,11 @@ def mismatch_corners(spread: float = 0.3) -> np.ndarray:
 def mismatch_sweep(group: str, factors: Sequence[float]) -> np.ndarray:
     """Factor vectors with the group ``group`` (a key of :data:`GROUPS`) at each of ``factors``
     and the others at 1, shape (len(factors), 6)."""
-    if group not in GROUPS:
-        raise ValueError(f"group must be one of {tuple(GROUPS)}, got {group!r}")
+    choice("group", group, GROUPS)
     f = np.asarray(factors, dtype=float)
     out = np.ones((f.size, len(MISMATCH_PARAMETERS)))
     out[:, list(GROUPS[group])] = f[:, None]
     return out
-
-
-def _wheel_loop_matrix(period: float, gain: float, pid: PidGains) -> np.ndarray:
-    # state (z_k, e_k, f_{k-1}) of one wheel; eta' = gain * u_k between samples
-    t_f = pid.derivative_filter + period
-    c = np.array([pid.ki, pid.kp + pid.kd / t_f, -pid.kd / t_f])
-    a = np.array([[1.0, period, 0.0], [0.0, 1.0, 0.0],
-                  [0.0, period / t_f, pid.derivative_filter / t_f]])
-    a[1] -= gain * period * c
-    return a
-
-
-def wheel_loop_radius(period: float, gain: float = 1.0, pid: PidGains | None = None) -> float:
-    """Spectral radius of the sampled wheel loop; below 1 means the loop is stable.
-
-    With the controller's inertia ``M-bar_model = g M-bar_plant`` (scalar ``g``: every mass and
-    inertia off by one factor, ``d`` exact) and no Coriolis term (straight driving), computed
-    torque under zero-order hold gives each wheel ``eta' = g u_k`` between samples, and the
-    discrete PID of :func:`~formation_lib.sim.simulate.simulate` closes the linear recursion on
-    ``(int e, e, f_e)`` whose matrix this evaluates. ``tests/test_robustness.py`` checks the
-    simulator against this recursion.
-
-    Parameters
-    ----------
-    period : float
-        Control period [s], > 0.
-    gain : float
-        ``g`` [-], > 0 (1: exact model; ``1 / factor`` for a plant ``factor`` times the model).
-    pid : PidGains, optional
-        Default :class:`~formation_lib.control.pid.PidGains`.
-    """
-    for name, value in (("period", period), ("gain", gain)):
-        if isinstance(value, bool) or not is_real(value) or not math.isfinite(value) \
-                or value <= 0:
-            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    pid = PidGains() if pid is None else pid
-    return float(np.max(np.abs(np.linalg.eigvals(_wheel_loop_matrix(period, gain, pid)))))
-
-
-def critical_wheel_loop_gain(period: float, pid: PidGains | None = None,
-                             upper: float = 1e3) -> float:
-    """Smallest gain ``g`` > 1 at which :func:`wheel_loop_radius` reaches 1 (``inf`` if none
-    up to ``upper``), by bisection to 1e-9 relative."""
-    if wheel_loop_radius(period, 1.0, pid) >= 1.0:
-        return 1.0
-    lo, hi = 1.0, 2.0
-    while wheel_loop_radius(period, hi, pid) < 1.0:
-        lo, hi = hi, 2.0 * hi
-        if hi > upper:
-            return math.inf
-    while hi - lo > 1e-9 * hi:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if wheel_loop_radius(period, mid, pid) < 1.0 else (lo, mid)
-    return hi
 
 
 @dataclass(frozen=True)
@@ -246,6 +192,11 @@ class RobustnessCase:
         """Not converged or diverged."""
         return self.status != "converged"
 
+    def value(self, key: str) -> float:
+        """``metrics[key]``, NaN for an infinite or NaN one (a diverged run)."""
+        v = self.metrics[key]
+        return v if math.isfinite(v) else math.nan
+
 
 @dataclass(frozen=True, eq=False)
 class RobustnessStudy:
@@ -258,6 +209,9 @@ class RobustnessStudy:
     cases: tuple
     traces: dict
     parameters: dict
+
+    groups = GROUPS
+    """:data:`GROUPS`, for the figures (:mod:`formation_lib.viz.robustness_plots`)."""
 
     def select(self, controller: str | None = None, kind: str | None = None) -> list:
         """The cases of one controller and/or kind, in study order."""
@@ -282,13 +236,14 @@ def _status(m: Mapping[str, float], position_tol: float, heading_tol: float) -> 
 _NAN_METRICS = dict.fromkeys(METRIC_KEYS, math.nan)
 
 
-def robustness_study(controllers: Sequence[str] = ("pdc", "kanayama"), spread: float = 0.3,
+def robustness_study(controllers: Sequence[str] = ("pdc", "kanayama"), *, spread: float = 0.3,
                      n_sample: int = 24, sweep_points: int = 7, corners: bool = True,
                      noise_levels: Sequence[float] = (0.0, 0.05, 0.2),
                      control_periods: Sequence[float] = (0.01, 0.05), combined: bool = True,
                      t_final: float = 25.0, dt: float = 1e-3,
-                     initial_error: Sequence[float] = (0.0, -0.5, 0.0), radius: float = 2.0,
-                     speed: float = 0.5, wheel_limit: float = 15.0, seed: int = 0,
+                     initial_error: Sequence[float] = PAPER.initial_error,
+                     radius: float = SCENARIO.radius, speed: float = SCENARIO.speed,
+                     wheel_limit: float = PAPER.wheel_limit, seed: int = 0,
                      position_tol: float = 0.01, heading_tol: float = 0.01,
                      record_every: int = 10, model: RobotParams | None = None,
                      extra_plants: Sequence[Sequence[float]] = (),
@@ -346,18 +301,16 @@ def robustness_study(controllers: Sequence[str] = ("pdc", "kanayama"), spread: f
         raise ValueError(f"controllers must be a non-empty subset of {ROBUSTNESS_CONTROLLERS}, "
                          f"got {controllers!r}")
     spread = _spread(spread)
-    for name, value in (("n_sample", n_sample), ("sweep_points", sweep_points)):
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
-            raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+    integer("n_sample", n_sample, low=0)
+    integer("sweep_points", sweep_points, low=0)
     if sweep_points == 1:
         raise ValueError("sweep_points must be 0 (no sweeps) or >= 2, got 1")
     noise_levels = [float(s) for s in noise_levels]
     if not noise_levels or any(not (math.isfinite(s) and s >= 0) for s in noise_levels):
         raise ValueError(f"noise_levels must be finite stds >= 0 rad/s, got {noise_levels!r}")
     control_periods = [float(p) for p in control_periods]
-    for name, value in (("position_tol", position_tol), ("heading_tol", heading_tol)):
-        if not is_real(value) or not value > 0 or not math.isfinite(value):
-            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    real("position_tol", position_tol, POSITIVE, "m")
+    real("heading_tol", heading_tol, POSITIVE, "rad")
     model = RobotParams() if model is None else model
     ref = circle(radius=radius, speed=speed, names=("robot",))
     common = dict(t_final=t_final, dt=dt, initial_error=initial_error, wheel_limit=wheel_limit,
@@ -365,7 +318,7 @@ def robustness_study(controllers: Sequence[str] = ("pdc", "kanayama"), spread: f
 
     mismatch = []  # (kind, label suffix, factors)
     mismatch += [("sample", f"sample {i:02d}", f) for i, f in
-                 enumerate(mismatch_sample(n_sample, spread, seed) if n_sample else [])]
+                 enumerate(mismatch_sample(n_sample, spread=spread, seed=seed) if n_sample else [])]
     if corners:
         mismatch += [("corner", f"corner {_corner_label(f)}", f)
                      for f in mismatch_corners(spread)]
@@ -422,7 +375,7 @@ def _mismatch_plants(controllers, mismatch, model, common, radius, speed, engine
 
     if not mismatch:
         return []
-    plants = [perturbed_robot(f, model) for _, _, f in mismatch] * len(controllers)
+    plants = [perturbed_robot(f, nominal=model) for _, _, f in mismatch] * len(controllers)
     columns = {f"robot_{name}": [getattr(p, name) for p in plants]
                for name in ("R", "L", "d", "m_c", "m_w", "I_c", "I_w", "I_m")}
     e0 = np.broadcast_to(np.asarray(common["initial_error"], dtype=float), (3,))
@@ -457,7 +410,8 @@ def _sampled(add, keep, ctrl, law, model, factors, period, noise_levels, radius,
         labels = [f"{ctrl} combined {_period_label(period)} noise={noise_levels[0]:g} "
                   f"{'lightest' if factors[0] < 1 else 'heaviest'}"]
     try:
-        res = simulate(batch, law, robot=perturbed_robot(factors, model), control_period=period,
+        res = simulate(batch, law, robot=perturbed_robot(factors, nominal=model),
+                       control_period=period,
                        wheel_speed_noise=np.array(noise_levels), seed=seed + 1,
                        engine="numpy", **common)
     except (SimulationDiverged, StepTooLarge) as exc:
@@ -468,141 +422,6 @@ def _sampled(add, keep, ctrl, law, model, factors, period, noise_levels, radius,
     for i, (label, s) in enumerate(zip(labels, noise_levels, strict=True)):
         add(kind, label, ctrl, factors, period, s, table[names[i]])
         keep(label, res, i)
-
-
-# --- figures ---------------------------------------------------------------------------------
-
-
-def _steady(case: RobustnessCase, key: str) -> float:
-    v = case.metrics[key]
-    return v if math.isfinite(v) else math.nan
-
-
-def plot_mismatch_sweeps(study: RobustnessStudy, axes=None):
-    """Steady position and orientation errors against each group's factor (log scale).
-
-    One colour per group, one marker and line style per controller; the dashed line is the
-    convergence box. Returns the two Axes.
-    """
-    import matplotlib.pyplot as plt
-
-    from formation_lib.viz.plotting import COLUMN_WIDTH_IN, _color
-
-    if axes is None:
-        _, axes = plt.subplots(2, 1, figsize=(COLUMN_WIDTH_IN, 4.2), sharex=True,
-                               constrained_layout=True)
-    styles = ("-o", "--s", ":^")
-    keys = (("steady_position_error_m", "steady $|p_e|$ [m]", "position_tol"),
-            ("steady_orientation_error_rad", r"steady $|e_\theta|$ [rad]", "heading_tol"))
-    for c_i, ctrl in enumerate(study.parameters["controllers"]):
-        sweep = study.select(ctrl, "sweep")
-        for g_i, (group, members) in enumerate(GROUPS.items()):
-            rows = [c for c in sweep if c.label.split()[2] == group]
-            x = [c.factors[members[0]] for c in rows]
-            for ax, (key, _, _) in zip(axes, keys, strict=True):
-                ax.plot(x, [_steady(c, key) for c in rows], styles[c_i % 3], color=_color(g_i),
-                        ms=3, label=f"{ctrl}, {group}")
-    for ax, (_, label, tol) in zip(axes, keys, strict=True):
-        ax.axhline(study.parameters[tol], color="k", ls="--", lw=0.8)
-        ax.set_yscale("log")
-        ax.set_ylabel(label)
-    axes[0].legend(fontsize=6, ncol=2)
-    axes[-1].set_xlabel("plant / model factor [-]")
-    axes[0].set_title("one group mismatched at a time (dashed: convergence box)", fontsize=7)
-    return axes
-
-
-def plot_case_overview(study: RobustnessStudy, ax=None):
-    """Steady position error of every case, grouped by kind (log scale); failures as black x."""
-    import matplotlib.pyplot as plt
-
-    from formation_lib.viz.plotting import COLUMN_WIDTH_IN, _color
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=(COLUMN_WIDTH_IN * 2, 2.8), constrained_layout=True)
-    controllers = study.parameters["controllers"]
-    groups: list[tuple[str, list]] = []
-    for kind in ("nominal", "sample", "corner", "sweep"):
-        groups.append((kind, [[c for c in study.select(ctrl, kind)] for ctrl in controllers]))
-    sampled = [c for c in study.cases if c.kind in ("sampled", "combined")]
-    for key in dict.fromkeys(c.label.split(" ", 1)[1] for c in sampled):
-        groups.append((key.replace("sampled ", "").replace("combined ", "combined\n")
-                       .replace(" noise=", "\nnoise="),
-                       [[c for c in sampled if c.label == f"{ctrl} {key}"]
-                        for ctrl in controllers]))
-    tol = study.parameters["position_tol"]
-    floor = 1e-16  # exact tracking to round-off would not show on a log axis
-    for g_i, (_, per_ctrl) in enumerate(groups):
-        for c_i, rows in enumerate(per_ctrl):
-            x = g_i + (c_i - 0.5 * (len(controllers) - 1)) * 0.25
-            y = np.array([max(_steady(c, "steady_position_error_m"), floor) for c in rows])
-            failed = np.array([c.failed for c in rows], dtype=bool)
-            ax.plot(np.full((~failed).sum(), x), y[~failed], "o", ms=2.5, color=_color(c_i),
-                    label=controllers[c_i] if g_i == 0 else None, alpha=0.8)
-            y_fail = np.where(np.isfinite(y[failed]), y[failed], 1.0)
-            ax.plot(np.full(failed.sum(), x), y_fail, "x", ms=4, color="k",
-                    label="failed" if g_i == 0 and c_i == 0 else None)
-    ax.axhline(tol, color="k", ls="--", lw=0.8)
-    ax.set_yscale("log")
-    ax.set_xticks(range(len(groups)), [g for g, _ in groups], fontsize=5, rotation=30,
-                  ha="right")
-    ax.set_ylabel("steady $|p_e|$ [m]")
-    ax.legend(fontsize=6, loc="upper left")
-    ax.set_title(f"every case (dashed: {tol:g} m; failed cases at 1 m when diverged)",
-                 fontsize=7)
-    return ax
-
-
-def plot_sampled_traces(study: RobustnessStudy, axes=None):
-    """Position and heading errors against time for the nominal continuous run and every
-    sampled and combined run, one row per controller. Returns the Axes, shape (n, 2)."""
-    import matplotlib.pyplot as plt
-
-    from formation_lib.viz.plotting import COLUMN_WIDTH_IN
-
-    colors = plt.get_cmap("tab10").colors  # more traces than the paper palette's seven
-    controllers = study.parameters["controllers"]
-    if axes is None:
-        _, axes = plt.subplots(len(controllers), 2, figsize=(COLUMN_WIDTH_IN * 2,
-                                                             1.9 * len(controllers) + 0.4),
-                               squeeze=False, sharex=True, constrained_layout=True)
-    for r, ctrl in enumerate(controllers):
-        labels = [k for k in study.traces if k.split(" ", 1)[0] == ctrl]
-        for i, label in enumerate(labels):
-            t, pos, head, _ = study.traces[label]
-            short = label.split(" ", 1)[1].replace("sampled ", "")
-            color = colors[i % len(colors)]
-            axes[r, 0].semilogy(t, np.maximum(pos, 1e-16), color=color, lw=0.7, label=short)
-            axes[r, 1].plot(t, head, color=color, lw=0.7)
-        axes[r, 0].set_ylabel(f"{ctrl}: $|p_e|$ [m]")
-        axes[r, 1].set_ylabel(rf"{ctrl}: $e_\theta$ [rad]")
-    axes[0, 1].legend(*axes[0, 0].get_legend_handles_labels(), fontsize=5, loc="upper right")
-    for ax in axes[-1]:
-        ax.set_xlabel("time [s]")
-    return axes
-
-
-def robustness_figures(study: RobustnessStudy, figure_names: Mapping[str, str],
-                       output_dir: str | os.PathLike) -> list:
-    """Save :func:`plot_mismatch_sweeps`, :func:`plot_case_overview` and
-    :func:`plot_sampled_traces` under ``figure_names["mismatch"]``, ``["cases"]`` and
-    ``["sampled"]`` (file stems; a missing key is not saved). Returns the figures."""
-    import matplotlib.pyplot as plt
-
-    from formation_lib.viz import plotting
-
-    plotting.use_paper_style()
-    figs = []
-    if study.select(kind="sweep"):
-        figs.append(("mismatch", plot_mismatch_sweeps(study)[0].figure))
-    figs.append(("cases", plot_case_overview(study).figure))
-    if study.traces:
-        figs.append(("sampled", plot_sampled_traces(study)[0, 0].figure))
-    for key, fig in figs:
-        if figure_names.get(key):
-            plotting.save_figure(fig, figure_names[key], output_dir)
-    plt.show()
-    return [f for _, f in figs]
 
 
 # --- claims and metrics JSON ---------------------------------------------------------------------
@@ -630,7 +449,7 @@ def _claims(study: RobustnessStudy) -> list[dict]:
                              f"mismatch that fail ({len(plants)} plants)",
                              claim="0 (converges for every plant)", value=n_fail,
                              holds=n_fail == 0))
-            worst = max(_steady(c, "steady_position_error_m") for c in plants)
+            worst = max(c.value("steady_position_error_m") for c in plants)
             rows.append(dict(controller=ctrl, quantity="worst steady position error under "
                              "mismatch [m]", claim=f"< {BAND_FLOOR_M:g} (the paper's band)",
                              value=worst, holds=bool(worst < BAND_FLOOR_M)))
@@ -658,7 +477,7 @@ def _claims(study: RobustnessStudy) -> list[dict]:
     return rows
 
 
-def robustness_report(study: RobustnessStudy, run_name: str, parameters: Mapping[str, object],
+def robustness_report(study: RobustnessStudy, *, run_name: str, parameters: Mapping[str, object],
                       output_dir: str | os.PathLike) -> str:
     """Write ``output_dir/metrics/<run_name>.json`` and return the table of cases and claims.
 
@@ -700,8 +519,8 @@ def robustness_report(study: RobustnessStudy, run_name: str, parameters: Mapping
         for kind in ("sample", "sweep"):
             rows_k = study.select(ctrl, kind)
             if rows_k:
-                pos = [_steady(c, "steady_position_error_m") for c in rows_k]
-                peak = [_steady(c, "max_wheel_speed_rad_s") for c in rows_k]
+                pos = [c.value("steady_position_error_m") for c in rows_k]
+                peak = [c.value("max_wheel_speed_rad_s") for c in rows_k]
                 lines.append(f"{ctrl} {kind} ({len(rows_k)} plants): steady |p_e| "
                              f"{np.nanmin(pos):.3g} to {np.nanmax(pos):.3g} m, peak wheel "
                              f"{np.nanmax(peak):.3g} rad/s, "
