@@ -3,8 +3,8 @@
 Off unless ``FORMATION_LIB_CACHE_DIR`` names a folder: library calls, tests and notebooks run by
 hand compute everything, as before. ``make figures`` sets it to ``build/cache`` for its kernels,
 so the ~10 s literal verdict (:func:`formation_lib.studies.literal_verdict.literal_verdict`) is
-solved once per code
-version instead of once per batch (issue 13, item 3).
+solved once per code version
+instead of once per batch.
 
 A result is stored under a key that covers everything it can depend on: the function's qualified
 name, the ``repr`` of its arguments (frozen dataclasses of floats and strings, whose ``repr`` is

@@ -89,11 +89,10 @@ def _study_functions():
 
 
 # kept positional on purpose: three arguments of different kinds that cannot be swapped
-# unnoticed (a string, a reference object, a tuple), and the figure/report functions of the
-# PDC design notebook, whose source another change owns
+# unnoticed (a string, a reference object, a tuple), and the report of the PDC design
+# notebook, whose source another change owns
 POSITIONAL_EXCEPTIONS = {
     "formation_lib.studies.paper_scenario.certification_line": 3,
-    "formation_lib.studies.experiments.pdc_design_figures": 3,
     "formation_lib.studies.experiments.pdc_report": 4,
 }
 

@@ -1,10 +1,9 @@
 """The paper's quantitative claims, as data, and their verdicts against reproduced metrics.
 
-The paper's figures are lost from the text; what survives are sentences such as "the position
-error is within +-16e-5 m". Each becomes a :class:`Claim` on one metric of
+The paper's figures are lost from the text; what survives are sentences such as "the position error
+is within +-16e-5 m". Each becomes a :class:`Claim` on one metric of
 :func:`formation_lib.analysis.metrics.tracking_metrics`. A claim with ``relation="<="`` is a bound
-and
-gets a verdict; ``relation="~"`` is a magnitude the paper reports ("around 6 rad/s") that
+and gets a verdict; ``relation="~"`` is a magnitude the paper reports ("around 6 rad/s") that
 depends on gains and units the paper does not give, so it is shown beside the reproduced value
 without a verdict.
 """

@@ -67,15 +67,12 @@ Readings of eqs. (2)-(4) (``reading=``)
     robot can follow without a steady error. Kept only to test which reading the paper's
     results come from.
 
-Which reading matches the paper (circle of radius 2 m at 0.5 m/s, Kanayama gains, 60 s runs)
-    ``"offset"`` and ``"rigid"`` meet the claims of Figs. 12-14: without initial error the
-    followers' orientation errors stay below 1e-9 rad (far inside the paper's +-8e-2 and
-    +-1e-3 rad; an exact reference started on leaves nothing to correct, so the paper's larger
-    transient is not reproduced); with ``(0, -0.5, 0)`` on every robot the position errors never
-    exceed 0.5 m, orientation peaks are 0.58-0.63 rad (< 1.2) and all settle within 4 s.
-    ``"direct"`` fails them: steady orientation errors of 0.20 rad (F1) and 0.10 rad (F2) close
-    to ``arcsin(d |w| / |F'|)`` (0.21, 0.10 rad), position errors 0.10 and 0.05 m that never
-    decay, and position peaks of 0.506 m after a 0.5 m initial error.
+Which reading matches the paper
+    ``"offset"`` and ``"rigid"`` meet the claims of Figs. 12-14; ``"direct"`` fails them, with
+    steady orientation errors close to ``arcsin(d |w| / |F'|)`` and position errors that never
+    decay. The numbers are measured, not stated here:
+    :func:`formation_lib.studies.experiments.compare_readings` runs the three readings and
+    ``tests/test_formation.py`` holds the verdicts.
 
 Spacing
     With Fukao's robot (``2L = 1.5 m`` wide) the paper's ``l = 1.0954 m`` puts the followers'

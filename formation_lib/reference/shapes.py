@@ -16,12 +16,11 @@ alternating left then right where a row has two places:
 * :func:`diamond`: 4 robots (tip, two sides, tail), 5 (the same with a robot at the centre) or
   7 (two diamonds nose to tail, sharing the middle vertex).
 
-A *leader-of-leader chain* (:class:`ChainReference`) attaches followers to a follower: each
-link is a :class:`~formation_lib.reference.formation.FormationReference` whose leader is one robot
-of
-the references built before it (:class:`RobotOfReference`), so errors of the reference
-geometry, not of the robots, propagate down the chain (every reference is still built from
-references, never from measured poses).
+A *leader-of-leader chain* (:class:`ChainReference`) attaches followers to a follower: each link is
+a :class:`~formation_lib.reference.formation.FormationReference` whose leader is one robot of the
+references built before it (:class:`RobotOfReference`), so errors of the reference geometry, not of
+the robots, propagate down the chain (every reference is still built from references, never from
+measured poses).
 
 Safety distance
 ---------------
@@ -236,11 +235,10 @@ class RobotOfReference:
 class ChainReference:
     """A leader and followers of followers: a tree of separation-bearing formations.
 
-    Robot 0 is the leader; every link attaches new followers to a robot already in the chain
-    (the leader or a follower of an earlier link), through a
+    Robot 0 is the leader; every link attaches new followers to a robot already in the chain (the
+    leader or a follower of an earlier link), through a
     :class:`~formation_lib.reference.formation.FormationReference` whose leader reference is that
-    robot's
-    reference. Followers are named ``F1, F2, ...`` across all links, in order.
+    robot's reference. Followers are named ``F1, F2, ...`` across all links, in order.
 
     Parameters
     ----------

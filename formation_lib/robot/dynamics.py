@@ -1,10 +1,8 @@
 """Lagrange dynamics with centre-of-mass offset ``d``: eqs. (8)-(9), corrected.
 
 ``V-bar`` is skew-symmetric, ``[[0, c], [-c, 0]]`` with ``c = R^2/(2L) m_c d theta_dot`` (the print
-gives
-``+c`` twice and ``R^2/(2L^2)``, see :mod:`formation_lib.robot.params`); derived from the Lagrangian
-in
-``tests/test_dynamics_derivation.py``.
+gives ``+c`` twice and ``R^2/(2L^2)``, see :mod:`formation_lib.robot.params`); derived from the
+Lagrangian in ``tests/test_dynamics_derivation.py``.
 """
 
 from __future__ import annotations

@@ -54,8 +54,8 @@ def body_velocity(eta: np.ndarray, params: RobotParams) -> np.ndarray:
     ndarray, shape (..., 2)
         ``(v, w)``: ``v = R (phi_dot_R + phi_dot_L) / 2`` [m/s] and
         ``w = R (phi_dot_R - phi_dot_L) / (2 L)`` [rad/s], the layout of :func:`wheel_speeds`'s
-        input and output (``v, w = body_velocity(eta, p).T`` for one robot axis, or index the
-        last axis).
+        input and output (``v, w = body_velocity(eta, p).T`` for one robot axis, or index the last
+        axis).
     """
     eta = np.asarray(eta, dtype=float)
     right, left = eta[..., 0], eta[..., 1]

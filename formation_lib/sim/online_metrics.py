@@ -74,7 +74,7 @@ class MetricStream:
 class SampleClock:
     """The recorded sample times ``t_j = (j record_every) dt``, j < n_rec, without an array.
 
-    ``record="metrics"`` must not allocate anything of the run's length (issue 10), yet needs
+    ``record="metrics"`` must not allocate anything of the run's length, yet needs
     the first sample of the steady window and the time of a sample index; both follow from the
     same float expression as ``(np.arange(n_rec) * record_every) * dt``, so they are bit-equal
     to what a recorded trace holds.

@@ -25,10 +25,10 @@ runs the same loop in the compiled kernel of :mod:`formation_lib.sim.engine` (bu
 and controllers only); ``engine="auto"`` (default) uses the kernel when it supports the case and
 numpy otherwise. ``tests/test_engine.py`` holds the two to agreed tolerances on every supported
 case. A batch of independent robots is simply a reference with many robots (e.g. a
-:func:`~formation_lib.reference.curves.circle` with per-robot radii, ``initial_error`` of shape (n,
-3),
-a :class:`~formation_lib.control.kanayama.Kanayama` with per-robot gains), with ``record`` and
-``record_every`` to keep only what is needed.
+:func:`~formation_lib.reference.curves.circle` with per-robot radii, ``initial_error`` of shape
+(n, 3), a :class:`~formation_lib.control.kanayama.Kanayama` with per-robot gains), with
+``record`` and ``record_every`` to keep only what is needed; different curves side by side are a
+:class:`~formation_lib.reference.curves.StackedReference`.
 """
 
 from __future__ import annotations
@@ -208,7 +208,7 @@ def _check_finite_state(t: float, x: np.ndarray, names, n_states: int) -> None:
 
 def _check_envelope(t: float, x: np.ndarray, ref_pose: np.ndarray | None, names,
                     dynamics: bool, envelope: Envelope) -> None:
-    """Issue 10: stop a run whose wheel speeds or position errors leave the physical envelope
+    """Stop a run whose wheel speeds or position errors leave the physical envelope
     (:mod:`formation_lib.sim.envelope`); ``ref_pose`` None skips the position check."""
     if dynamics:
         wheels = np.abs(x[:, 3:5])
@@ -469,7 +469,7 @@ def run(spec: RunSpec) -> SimulationResult | SimulationMetrics:
             if engine == "numba":
                 raise ValueError(f"engine='numba' cannot run this case ({exc}); use "
                                  "engine='numpy' or 'auto'") from None
-    # issue 10: the trace's size is estimated, and refused by name, before it is allocated
+    # the trace's size is estimated, and refused by name, before it is allocated
     check_memory(t_final=t_final, dt=dt, n_steps=n_steps, record=spec.record,
                  record_every=record_every, n_robots=n,
                  wanted=TRACE_FIELDS if fields is None else fields)
@@ -614,7 +614,7 @@ def _simulate_compiled(compiled, x0: np.ndarray, names, n_steps: int, dt: float,
                        reference=None):
     n = len(names)
     n_rec = n_steps // record_every + 1
-    # no array of the run's length for metrics (issue 10): the sample times are a formula
+    # no array of the run's length for metrics: the sample times are a formula
     clock = SampleClock(n_rec, record_every, dt)
     metrics = None
     if fields == "metrics":

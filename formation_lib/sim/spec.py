@@ -89,7 +89,7 @@ class RunSpec:
             value = getattr(self, name)
             if not is_real(value) or not math.isfinite(value) or value <= 0:
                 raise ValueError(f"{name} must be a finite number > 0 s, got {value!r}")
-        # issue 10: more steps than float64 times can count are refused by name
+        # more steps than float64 times can count are refused by name
         _args.check_step_count(self.t_final, self.dt, self.t_final / self.dt)
         n_steps = int(round(self.t_final / self.dt))
         if n_steps < 1 or abs(n_steps * self.dt - self.t_final) > 1e-9 * max(1.0, self.t_final):
@@ -152,7 +152,7 @@ class RunSpec:
         self._check_envelope(ref0)
 
     def _check_envelope(self, ref0) -> None:
-        """Issue 10: a reference the wheels cannot follow, a step RK4 cannot take, and the
+        """A reference the wheels cannot follow, a step RK4 cannot take, and the
         bounds past which the run is stopped (:mod:`formation_lib.sim.envelope`)."""
         nominal = wheel_speeds(ref0.v, ref0.w, self.model)
         _args.check_nominal_fits(self.reference, self.names, nominal, self.wheel_limit,

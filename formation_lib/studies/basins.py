@@ -42,7 +42,9 @@ import numpy as np
 
 from formation_lib.analysis.metrics import settling_time
 from formation_lib.checks import POSITIVE, real, real_pair
+from formation_lib.control.kanayama import Kanayama
 from formation_lib.paper import PAPER, SCENARIO
+from formation_lib.reference.curves import circle
 from formation_lib.sim.result import SimulationResult
 from formation_lib.viz.basin_plots import basin_figures, plot_basin
 
@@ -165,8 +167,6 @@ def basin_design(controller: str, *, radius: float = SCENARIO.radius,
     ``(v_r, w_r)``, the largest certifiable rate up to the requested one, (19) at the paper's
     ``(0, -0.5, 0)``; ``law.certification`` says what it certifies.
     """
-    from formation_lib.control.kanayama import Kanayama
-
     if controller not in BASIN_CONTROLLERS:
         raise ValueError(f"controller must be one of {BASIN_CONTROLLERS}, got {controller!r}")
     if controller == "kanayama":
@@ -174,8 +174,6 @@ def basin_design(controller: str, *, radius: float = SCENARIO.radius,
     from formation_lib.control.adaptive import certified_design, reference_velocities
     from formation_lib.control.kanayama_lmi import KanayamaLmiSpec
     from formation_lib.control.pdc import PdcSpec
-    from formation_lib.reference.curves import circle
-
     # constant velocities on a circle: the state at t = 0 is the whole run's
     velocities = reference_velocities(circle(radius=float(radius), speed=float(speed)), 0.0)
     spec = PdcSpec() if controller == "pdc" else KanayamaLmiSpec()

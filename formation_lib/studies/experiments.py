@@ -24,6 +24,8 @@ from formation_lib.control.certificate import CertificationStatus, uncertified
 from formation_lib.control.kanayama import Kanayama
 from formation_lib.paper import PAPER, SCENARIO
 from formation_lib.reference.curves import circle
+from formation_lib.reference.formation import READINGS, FormationReference
+from formation_lib.sim.formation_run import formation_initial_error
 from formation_lib.sim.result import SimulationResult
 from formation_lib.sim.simulate import simulate
 from formation_lib.viz.figure_sets import (
@@ -193,8 +195,6 @@ def formation_run(initial_error=None, *, t_final: float = PAPER.t_final,
     ``initial_heading`` its follower heading at t = 0. ``initial_wheel_speeds``, ``robot``,
     ``pid`` and ``wheel_limit_policy`` are as :func:`single_robot_run`.
     """
-    from formation_lib.sim.formation_run import formation_initial_error
-
     ref = formation_reference(radius, speed=speed, reading=reading, initial_heading=initial_heading)
     e0 = formation_initial_error(ref.names, initial_error)
     ctrl = resolve_controller(controller, ref, initial_error=e0, t_final=_run_length(t_final),
@@ -214,8 +214,6 @@ def formation_reference(radius: float = SCENARIO.radius, *, speed: float = SCENA
     ``initial_heading`` is :class:`~formation_lib.reference.formation.FormationReference`'s follower
     heading at t = 0 (``"steady"`` or ``"leader"``).
     """
-    from formation_lib.reference.formation import FormationReference
-
     leader = circle(radius=real("radius", radius, POSITIVE),
                     speed=real("speed", speed, POSITIVE))
     return FormationReference(leader, reading=reading, initial_heading=initial_heading)
@@ -243,12 +241,9 @@ def write_metrics(path: str | os.PathLike, payload: Mapping) -> Path:
     return path
 
 
-def report(result: SimulationResult, claims_key: str, *, run_name: str,
-           parameters: Mapping[str, object], output_dir: str | os.PathLike) -> str:
-    """Metrics, the paper's claims with verdicts, written to ``output_dir/metrics/<run>.json``.
-
-    Returns the claims table as text (printed by the notebook beside the figures).
-    """
+def metrics_and_claims(result: SimulationResult, claims_key: str) -> tuple[dict, list[dict]]:
+    """The run's metrics (``formation_metrics`` for several robots, else ``{"robots": ...}``)
+    and the rows of :func:`~formation_lib.analysis.claims.evaluate_claims` for ``claims_key``."""
     if claims_key not in CLAIMS:
         raise ValueError(f"claims_key must be one of {sorted(CLAIMS)}, got {claims_key!r}")
     if len(result.names) > 1:
@@ -257,15 +252,31 @@ def report(result: SimulationResult, claims_key: str, *, run_name: str,
     else:
         per_robot = tracking_metrics(result)
         metrics = {"robots": per_robot}
-    rows = evaluate_claims(CLAIMS[claims_key], per_robot)
-    payload = dict(run=run_name, experiment=claims_key, parameters=dict(parameters), **metrics,
-                   claims=rows)
-    status = getattr(result, "certification", None)
+    return metrics, evaluate_claims(CLAIMS[claims_key], per_robot)
+
+
+def write_report(result: SimulationResult, payload: dict, *, table: str, run_name: str,
+                 output_dir: str | os.PathLike) -> str:
+    """Add the run's certification to ``payload``, write ``output_dir/metrics/<run>.json`` and
+    return ``table`` headed by the certification (the one report builder of the notebooks)."""
+    status = getattr(result, "certification", None)  # experiments.ExperimentResult
     if status is not None:
         payload["certification"] = status_payload(status)
     write_metrics(Path(output_dir) / "metrics" / f"{run_name}.json", payload)
-    table = format_claims_table(rows)
     return table if status is None else f"{status}\n\n{table}"
+
+
+def report(result: SimulationResult, claims_key: str, *, run_name: str,
+           parameters: Mapping[str, object], output_dir: str | os.PathLike) -> str:
+    """Metrics, the paper's claims with verdicts, written to ``output_dir/metrics/<run>.json``.
+
+    Returns the claims table as text (printed by the notebook beside the figures).
+    """
+    metrics, rows = metrics_and_claims(result, claims_key)
+    payload = dict(run=run_name, experiment=claims_key, parameters=dict(parameters), **metrics,
+                   claims=rows)
+    return write_report(result, payload, table=format_claims_table(rows), run_name=run_name,
+                        output_dir=output_dir)
 
 
 def status_payload(status: CertificationStatus) -> dict:
@@ -497,8 +508,6 @@ def compare_readings(initial_error=PAPER.initial_error, *, t_final: float = 20.0
     returns a table of each claim's verdict per reading, with the followers' steady orientation
     errors (the ``"direct"`` reading's reference is not a unicycle path, which shows there).
     """
-    from formation_lib.reference.formation import READINGS
-
     readings = READINGS if readings is None else tuple(readings)
     lines = [f"{'reading':8s}  {'run':26s}  {'claims held':>11s}  "
              f"{'steady |e_theta| F1, F2 [rad]':>30s}  {'max |e_p| F1, F2 [m]':>22s}"]

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import math
 
+from formation_lib.analysis.metrics import tracking_metrics
 from formation_lib.checks import POSITIVE, real
+from formation_lib.control.kanayama import Kanayama, KanayamaGains
 from formation_lib.paper import PAPER, SCENARIO
 from formation_lib.reference.curves import circle
 from formation_lib.sim.result import SimulationResult
@@ -32,8 +34,6 @@ def explore_run(*, e_x: float = 0.0, e_y: float = -0.5, e_theta: float = 0.0,
     ``controller`` is one of :data:`EXPLORE_CONTROLLERS`; ``kx`` [1/s], ``ky`` [1/m^2] and
     ``ktheta`` [1/m] are the gains of ``"kanayama"`` (the LMI designs ignore them).
     """
-    from formation_lib.control.kanayama import Kanayama, KanayamaGains
-
     if controller not in EXPLORE_CONTROLLERS:
         raise ValueError(f"controller must be one of {EXPLORE_CONTROLLERS}, got {controller!r}")
     if controller == "kanayama":
@@ -49,8 +49,6 @@ def explore_run(*, e_x: float = 0.0, e_y: float = -0.5, e_theta: float = 0.0,
 def explore_summary(result: SimulationResult) -> str:
     """Peak and final errors, settling time and time at the wheel limit, rounded to what is
     stable across machines (three significant digits)."""
-    from formation_lib.analysis.metrics import tracking_metrics
-
     m = tracking_metrics(result)["robot"]
     sat = float(result.saturated[:, 0].mean() * (result.time[-1] - result.time[0]))
     return (f"max |p_e| = {m['max_position_error_m']:.3g} m, final |p_e| = "

@@ -18,7 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_lib.analysis.claims import format_value
+from formation_lib.analysis.metrics import tracking_metrics
 from formation_lib.paper import SCENARIO
+from formation_lib.studies.explorer import explore_run
+from formation_lib.studies.paper_scenario import settling_text
 from formation_lib.viz.explore_canvas import ExploreCanvas, break_wraps
 
 __all__ = ["CONTROLLERS", "ExploreState", "Explorer", "break_wraps", "region_note"]
@@ -95,10 +98,6 @@ class Explorer:
     def update(self, e_x: float, e_y: float, e_theta: float, controller: str = "kanayama",
                kx: float = 2.0, ky: float = 16.0, ktheta: float = 8.0) -> ExploreState:
         """Re-simulate from ``(e_x [m], e_y [m], e_theta [rad])`` and update the artists."""
-        from formation_lib.analysis.metrics import tracking_metrics
-        from formation_lib.studies.explorer import explore_run
-        from formation_lib.studies.paper_scenario import settling_text
-
         if controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
         t0 = time.perf_counter()

@@ -26,6 +26,9 @@ from formation_lib.control.literal import (
 )
 from formation_lib.control.lmi import LmiError
 from formation_lib.diskcache import disk_cached
+from formation_lib.reference.curves import circle
+from formation_lib.sim.result import SimulationDiverged
+from formation_lib.sim.simulate import simulate
 
 __all__ = ["LiteralVerdict", "literal_verdict"]
 
@@ -151,10 +154,6 @@ def literal_verdict(spec: LiteralSpec = LiteralSpec()) -> LiteralVerdict:
     About 20 s the first time (the 528-block cross-term problem, its conditioned margins and
     certificates, and the simulation); cached.
     """
-    from formation_lib.reference.curves import circle
-    from formation_lib.sim.result import SimulationDiverged
-    from formation_lib.sim.simulate import simulate
-
     rules = literal_rules(spec)
     A0, B0 = literal_error_model(np.zeros(3), spec.v_r, spec.w_r)
     started = time.perf_counter()

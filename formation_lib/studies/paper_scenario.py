@@ -1,14 +1,13 @@
 """The paper's scenario, and how a notebook run is labelled against it.
 
-The paper's claims ("the position error is within +-16e-5 m") hold for the paper's scenario
-only: its circle, its initial error, its controller, the reproduction's run length. A notebook
-run with other parameters is another scenario; its numbers are shown beside the paper's, but
-no verdict is given. This module says which scenario a run is (:func:`differences`), titles
-each figure with the paper's figure number and what differs (:func:`figure_title`), prints the
-one-line summary of each figure (what it plots: extremes, settling, certification; rounded to
-three significant digits by :func:`formation_lib.analysis.claims.format_value`, so that nbval
-compares
-it across machines), and writes the claims report (:func:`claims_report`).
+The paper's claims ("the position error is within +-16e-5 m") hold for the paper's scenario only:
+its circle, its initial error, its controller, the reproduction's run length. A notebook run with
+other parameters is another scenario; its numbers are shown beside the paper's, but no verdict is
+given. This module says which scenario a run is (:func:`differences`), titles each figure with the
+paper's figure number and what differs (:func:`figure_title`), prints the one-line summary of each
+figure (what it plots: extremes, settling, certification; rounded to three significant digits by
+:func:`formation_lib.analysis.claims.format_value`, so that nbval compares it across machines), and
+writes the claims report (:func:`claims_report`).
 """
 
 from __future__ import annotations
@@ -16,11 +15,10 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping
-from pathlib import Path
 
 import numpy as np
 
-from formation_lib.analysis.claims import CLAIMS, evaluate_claims, format_claims_table, format_value
+from formation_lib.analysis.claims import format_claims_table, format_value
 from formation_lib.analysis.metrics import formation_metrics, tracking_metrics
 from formation_lib.viz import figure_sets, plotting
 
@@ -263,19 +261,10 @@ def claims_report(result, claims_key: str, *, run_name: str, parameters: Mapping
     Writes ``output_dir/metrics/<run_name>.json`` (metrics, the scenario and the claims; a
     claim of another scenario has ``holds: null`` and ``judged: false``) and returns the table.
     """
-    from formation_lib.analysis.metrics import formation_metrics, tracking_metrics
-    from formation_lib.studies.experiments import status_payload, write_metrics
+    from formation_lib.studies.experiments import metrics_and_claims, write_report
 
-    if claims_key not in CLAIMS:
-        raise ValueError(f"claims_key must be one of {sorted(CLAIMS)}, got {claims_key!r}")
-    if len(result.names) > 1:
-        metrics = formation_metrics(result)
-        per_robot = metrics["robots"]
-    else:
-        per_robot = tracking_metrics(result)
-        metrics = {"robots": per_robot}
+    metrics, rows = metrics_and_claims(result, claims_key)
     diffs = differences(claims_key, parameters)
-    rows = evaluate_claims(CLAIMS[claims_key], per_robot)
     for row in rows:
         row["judged"] = not diffs
         if diffs:
@@ -285,13 +274,9 @@ def claims_report(result, claims_key: str, *, run_name: str, parameters: Mapping
                                  differs={k: dict(given=g, paper=p)
                                           for k, (g, p) in diffs.items()}),
                    claims=rows)
-    status = getattr(result, "certification", None)  # experiments.ExperimentResult
-    if status is not None:
-        payload["certification"] = status_payload(status)
-    write_metrics(Path(output_dir) / "metrics" / f"{run_name}.json", payload)
     table = format_claims_table(rows)
     if diffs:
         table = table.replace("(magnitude)", "not judged ")
         table = (f"ANOTHER SCENARIO ({_describe(diffs, with_paper=True)}): the paper's claims "
                  "are not judged for it; its numbers are shown beside them.\n" + table)
-    return table if status is None else f"{status}\n\n{table}"
+    return write_report(result, payload, table=table, run_name=run_name, output_dir=output_dir)

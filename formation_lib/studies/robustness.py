@@ -32,8 +32,7 @@ Outcome of a case
 -----------------
 The steady position and orientation errors and the peak wheel speed are those of
 :func:`formation_lib.analysis.metrics.tracking_metrics` (``max`` over the last 20 % of the run). A
-case
-is ``converged`` when both steady errors are inside the box ``position_tol`` [m],
+case is ``converged`` when both steady errors are inside the box ``position_tol`` [m],
 ``heading_tol`` [rad] (default 1 cm and 0.01 rad, the basin maps' box), ``not converged`` when
 the run stays finite but ends outside it, and ``diverged`` when the state becomes non-finite
 or leaves the physical envelope of :mod:`formation_lib.sim.envelope`

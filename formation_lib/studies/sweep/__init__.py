@@ -41,12 +41,13 @@ The pieces
     (the scenario: circle ``radius``/``speed``, initial error ``e_x0, e_y0, e_theta0``,
     ``controller`` and Kanayama gains ``kx, ky, ktheta``, the plant ``robot_*`` and the
     controller's model ``model_*`` (:class:`~formation_lib.robot.params.RobotParams` fields), the
-    PID
-    ``pid_*`` (:class:`~formation_lib.control.pid.PidGains` fields), ``wheel_limit``,
+    PID ``pid_*`` (:class:`~formation_lib.control.pid.PidGains` fields), ``wheel_limit``,
     ``dynamics``, ``t_final``, ``dt``, ``record_every``, ``control_period``,
     ``wheel_speed_noise``, ``seed``, ``initial_wheel_speeds``) plus free ``tag_*`` columns
     carried to the table untouched. A parameter not in the grid takes its default
-    (:data:`PARAMETERS`, the defaults of :func:`~formation_lib.sim.simulate.simulate`). Build it
+    (:data:`PARAMETERS`: :class:`~formation_lib.sim.spec.RunSpec`'s defaults, units from its
+    fields' metadata and from those of the parameter dataclasses; ``t_final`` 20 s and ``seed``
+    0 are the sweep's own, :data:`~formation_lib.studies.sweep.grid.SWEEP_DEFAULTS`). Build it
     with :meth:`SweepGrid.product` (Cartesian product, first axis slowest), :meth:`SweepGrid.points`
     (columns zipped point by point), ``a * b`` (product of two grids) and ``a + b``
     (concatenation). Every entry is checked when the grid is built; a bad one is refused with

@@ -10,6 +10,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formation_lib.control.kanayama import Kanayama, KanayamaGains
+from formation_lib.control.pid import PidGains
+from formation_lib.reference.curves import circle
+from formation_lib.sim import engine
+from formation_lib.sim.simulate import simulate
 from formation_lib.studies.sweep.grid import (
     _GAINS,
     _PID_FIELDS,
@@ -129,10 +134,6 @@ def _chunk_seed(seed: int, position: int):
 
 def _scenario(params: Mapping[str, np.ndarray]) -> dict:
     """Arguments of one simulate call for a chunk's points (non-batched values are equal)."""
-    from formation_lib.control.kanayama import Kanayama, KanayamaGains
-    from formation_lib.control.pid import PidGains
-    from formation_lib.reference.curves import circle
-
     def one(name):
         v = params[name][0]
         return v.item() if isinstance(v, np.generic) else v
@@ -149,6 +150,7 @@ def _scenario(params: Mapping[str, np.ndarray]) -> dict:
             d = KanayamaGains()
             law = Kanayama(np.where(np.isnan(given), [d.kx, d.ky, d.ktheta], given))
     else:
+        # imported here: experiments imports the figure layer (matplotlib)
         from formation_lib.studies.experiments import resolve_controller
 
         law = resolve_controller(name, circle(radius=radius[:1], speed=speed[:1]))
@@ -180,11 +182,7 @@ def run_chunk(task: ChunkTask):
     """
     import pandas as pd
 
-    from formation_lib.sim.simulate import simulate
-
     if task.threads is not None:
-        from formation_lib.sim import engine
-
         engine.MAX_THREADS = task.threads  # this worker process runs one engine thread a task
     try:
         kw = _scenario(task.params)

@@ -549,6 +549,4 @@ def _robot_column(grid: SweepGrid, prefix: str, f: str, points=None) -> np.ndarr
 
 
 def _robot_params(row):
-    from formation_lib.robot.params import RobotParams
-
     return RobotParams(**{f: float(v) for f, v in zip(_ROBOT_FIELDS, row, strict=True)})

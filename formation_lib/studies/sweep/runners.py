@@ -7,7 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+from formation_lib import __version__
 from formation_lib._array import is_real
+from formation_lib.sim.spec import ENGINES
 from formation_lib.studies.sweep.chunks import (
     ChunkFailure,
     ChunkTask,
@@ -25,8 +27,6 @@ __all__ = ["sweep"]
 
 
 def _engine_name(engine: str) -> str:
-    from formation_lib.sim.spec import ENGINES
-
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
     return engine
@@ -86,8 +86,6 @@ def sweep(grid: SweepGrid, *, measure: Measure | None = None, chunk_size: int | 
         With ``on_error="raise"``, when chunks failed.
     """
     import pandas as pd
-
-    from formation_lib import __version__
 
     if not isinstance(grid, SweepGrid):
         raise ValueError(f"grid must be a SweepGrid, got {type(grid).__name__}")

@@ -6,6 +6,8 @@ import json
 import os
 from pathlib import Path
 
+from formation_lib._array import publish_mode
+
 
 def _chunk_path(store: Path, index: int) -> Path:
     return store / f"chunk-{index:06d}.parquet"
@@ -13,7 +15,6 @@ def _chunk_path(store: Path, index: int) -> Path:
 
 def _open_store(store: Path, manifest: dict) -> set[int]:
     """Check (or write) the manifest; the chunks already stored for this fingerprint."""
-    from formation_lib._array import publish_mode
 
     store.mkdir(parents=True, exist_ok=True)
     path = store / "_manifest.json"
@@ -60,7 +61,6 @@ def _write_chunk(store: Path, index: int, frame, fingerprint: str) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from formation_lib._array import publish_mode
 
     table = pa.Table.from_pandas(frame, preserve_index=False)
     meta = dict(table.schema.metadata or {})
