@@ -54,7 +54,6 @@ __all__ = [
 ]
 
 
-
 def _check_fraction(name: str, value: float) -> float:
     if not (isinstance(value, int | float) and math.isfinite(value) and 0.0 < value <= 1.0):
         raise ValueError(f"{name} must be in (0, 1], got {value!r}")

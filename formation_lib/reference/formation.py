@@ -98,6 +98,7 @@ from scipy.integrate import solve_ivp
 
 from formation_lib._compiled import FOLLOW, CompiledReference
 from formation_lib.checks import NONNEGATIVE, POSITIVE, real
+from formation_lib.paper import PAPER
 from formation_lib.reference.curves import ReferenceState
 from formation_lib.robot.params import RobotParams
 from formation_lib.robot.posture import wrap_angle
@@ -107,14 +108,13 @@ __all__ = ["PAPER_SEPARATION_M", "PAPER_BEARINGS_DEG", "PAPER_INITIAL_ERROR", "R
            "FormationReference"]
 
 
-
-PAPER_SEPARATION_M = 1.0954
+PAPER_SEPARATION_M = PAPER.separation
 """The paper's separation ``l`` [m] (Sec. III), for both followers."""
 
-PAPER_BEARINGS_DEG = (225.0, 135.0)
+PAPER_BEARINGS_DEG = PAPER.bearings_deg
 """The paper's bearings [deg] of F1 and F2 (Sec. III)."""
 
-PAPER_INITIAL_ERROR = (0.0, -0.5, 0.0)
+PAPER_INITIAL_ERROR = PAPER.initial_error
 """The paper's initial posture error ``(e_x [m], e_y [m], e_theta [rad])`` (Figs. 7, 11b-14)."""
 
 READINGS = ("offset", "rigid", "direct")

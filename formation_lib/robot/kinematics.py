@@ -19,10 +19,6 @@ if TYPE_CHECKING:  # annotations only: params imports dynamics for its singulari
     from formation_lib.robot.params import RobotParams
 
 
-
-
-
-
 def wheel_speeds(v: np.ndarray, w: np.ndarray, params: RobotParams) -> np.ndarray:
     """Wheel angular speeds from body velocities, eq. (22) with ``b = L``.
 

@@ -15,7 +15,6 @@ from formation_lib.sim.simulate import simulate
 __all__ = ["formation_initial_error", "simulate_formation"]
 
 
-
 def formation_initial_error(names: Sequence[str], initial_error=None) -> np.ndarray:
     """Initial posture errors of every robot, shape (n, 3), from a flexible specification.
 

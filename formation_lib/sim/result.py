@@ -9,7 +9,6 @@ import numpy as np
 __all__ = ["SimulationDiverged", "SimulationResult", "SimulationMetrics"]
 
 
-
 # --- what every reported number means (formation_lib.analysis.metrics documents them) ---------
 
 STEADY_FRACTION = 0.2
@@ -165,7 +164,5 @@ class SimulationMetrics:
         """``{robot name: {key: value}}``, the layout of ``tracking_metrics``."""
         return {name: {k: float(v[i]) for k, v in self.values.items()}
                 for i, name in enumerate(self.names)}
-
-
 
 

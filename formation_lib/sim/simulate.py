@@ -194,8 +194,6 @@ class ClosedLoop:
         return np.concatenate((pose0, eta0, np.zeros_like(eta0), u_r0 - eta0, u_r0), axis=1)
 
 
-
-
 def _check_finite_state(t: float, x: np.ndarray, names, n_states: int) -> None:
     if np.isfinite(x).all():
         return
@@ -230,7 +228,6 @@ def _check_envelope(t: float, x: np.ndarray, ref_pose: np.ndarray | None, names,
 
 # steps between progress reports of the numpy loop (a few ms of work each)
 _NUMPY_REPORT = 64
-
 
 
 def _integrate(loop: ClosedLoop, reference, x: np.ndarray, n_steps: int, dt: float,
@@ -562,8 +559,6 @@ class _TraceRecorder:
                                 dt=float(dt), wheel_limit=float(wheel_limit))
 
 
-
-
 def _noise_source(std: np.ndarray, seed):
     """A callable drawing one (n, 2) noise sample [rad/s], or None when there is no noise."""
     if not np.any(std > 0):
@@ -575,8 +570,6 @@ def _noise_source(std: np.ndarray, seed):
 
 _DERIVED = {"kinematic_velocity_error": ("reference_velocity", "command"),
             "dynamic_velocity_error": ("wheel_reference", "wheel_speed")}
-
-
 
 
 def _raise_status(status: np.ndarray, names, dt: float, state: np.ndarray | None = None,

@@ -2,10 +2,11 @@
 
 :class:`RunSpec` holds everything :func:`formation_lib.sim.simulate.simulate` takes, validated
 and normalised when it is built (defaults filled in, the initial poses and wheel speeds
-computed), frozen afterwards. Both engines, the notebooks' entry points and the sweeps consume
-it, so a parameter is checked in exactly one place, and a sweep is a grid of specifications
-(:meth:`RunSpec.replace` re-validates). ``simulate(...)`` is the convenient front door that
-builds one and runs it.
+computed), frozen afterwards. Both engines and the notebooks' entry points consume it, so a
+parameter is checked in exactly one place; :meth:`RunSpec.replace` re-validates a changed copy.
+Its fields are the one declaration of a run's parameters: ``simulate(...)``, the convenient
+front door that builds one and runs it, takes its signature from them, and the sweeps' table
+(:data:`formation_lib.studies.sweep.PARAMETERS`) its defaults and units.
 """
 
 from __future__ import annotations

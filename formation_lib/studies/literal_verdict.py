@@ -33,7 +33,6 @@ from formation_lib.sim.simulate import simulate
 __all__ = ["LiteralVerdict", "literal_verdict"]
 
 
-
 @dataclass(frozen=True, eq=False)
 class LiteralVerdict:
     """What happens to the paper's design read literally (reading 1).
