@@ -60,6 +60,9 @@ from formation_lib.sim.engine import METRIC_KEYS
 from formation_lib.sim.result import SimulationDiverged, StepTooLarge
 from formation_lib.sim.simulate import simulate
 from formation_lib.viz.robustness_plots import (
+    plot_case_overview,
+    plot_mismatch_sweeps,
+    plot_sampled_traces,
     robustness_figures,
 )
 
@@ -76,6 +79,9 @@ __all__ = [
     "RobustnessCase",
     "RobustnessStudy",
     "robustness_study",
+    "plot_mismatch_sweeps",
+    "plot_case_overview",
+    "plot_sampled_traces",
     "robustness_figures",
     "robustness_report",
 ]

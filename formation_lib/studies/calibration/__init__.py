@@ -45,12 +45,14 @@ from __future__ import annotations
 
 from formation_lib.studies.calibration.paper_like import (
     EXPERIMENTS,
+    PAPER_FIGURE_STEMS,
     PAPER_LIKE_REASONS,
     PAPER_LIKE_SHORTFALLS,
     format_search_table,
     format_summary,
     format_sweep,
     paper_like_claims,
+    paper_like_figure_names,
     paper_like_runs,
     plot_radius_sweep,
     plot_search,
@@ -84,4 +86,5 @@ __all__ = [
     "radius_sweep", "format_sweep", "EXPERIMENTS", "plot_radius_sweep", "plot_search",
     "side_by_side",
     "format_summary", "paper_like_runs", "paper_like_claims", "aligned_follower_error",
+    "PAPER_FIGURE_STEMS", "paper_like_figure_names",
 ]
