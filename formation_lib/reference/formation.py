@@ -67,15 +67,12 @@ Readings of eqs. (2)-(4) (``reading=``)
     robot can follow without a steady error. Kept only to test which reading the paper's
     results come from.
 
-Which reading matches the paper (circle of radius 2 m at 0.5 m/s, Kanayama gains, 60 s runs)
-    ``"offset"`` and ``"rigid"`` meet the claims of Figs. 12-14: without initial error the
-    followers' orientation errors stay below 1e-9 rad (far inside the paper's +-8e-2 and
-    +-1e-3 rad; an exact reference started on leaves nothing to correct, so the paper's larger
-    transient is not reproduced); with ``(0, -0.5, 0)`` on every robot the position errors never
-    exceed 0.5 m, orientation peaks are 0.58-0.63 rad (< 1.2) and all settle within 4 s.
-    ``"direct"`` fails them: steady orientation errors of 0.20 rad (F1) and 0.10 rad (F2) close
-    to ``arcsin(d |w| / |F'|)`` (0.21, 0.10 rad), position errors 0.10 and 0.05 m that never
-    decay, and position peaks of 0.506 m after a 0.5 m initial error.
+Which reading matches the paper
+    ``"offset"`` and ``"rigid"`` meet the claims of Figs. 12-14; ``"direct"`` fails them, with
+    steady orientation errors close to ``arcsin(d |w| / |F'|)`` and position errors that never
+    decay. The numbers are measured, not stated here:
+    :func:`formation_lib.studies.experiments.compare_readings` runs the three readings and
+    ``tests/test_formation.py`` holds the verdicts.
 
 Spacing
     With Fukao's robot (``2L = 1.5 m`` wide) the paper's ``l = 1.0954 m`` puts the followers'
@@ -94,12 +91,13 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
 
-from formation_lib._array import is_real
 from formation_lib._compiled import FOLLOW, CompiledReference
+from formation_lib.checks import NONNEGATIVE, POSITIVE, real
+from formation_lib.paper import PAPER
 from formation_lib.reference.curves import ReferenceState
 from formation_lib.robot.params import RobotParams
 from formation_lib.robot.posture import wrap_angle
@@ -109,14 +107,13 @@ __all__ = ["PAPER_SEPARATION_M", "PAPER_BEARINGS_DEG", "PAPER_INITIAL_ERROR", "R
            "FormationReference"]
 
 
-
-PAPER_SEPARATION_M = 1.0954
+PAPER_SEPARATION_M = PAPER.separation
 """The paper's separation ``l`` [m] (Sec. III), for both followers."""
 
-PAPER_BEARINGS_DEG = (225.0, 135.0)
+PAPER_BEARINGS_DEG = PAPER.bearings_deg
 """The paper's bearings [deg] of F1 and F2 (Sec. III)."""
 
-PAPER_INITIAL_ERROR = (0.0, -0.5, 0.0)
+PAPER_INITIAL_ERROR = PAPER.initial_error
 """The paper's initial posture error ``(e_x [m], e_y [m], e_theta [rad])`` (Figs. 7, 11b-14)."""
 
 READINGS = ("offset", "rigid", "direct")
@@ -269,9 +266,9 @@ class FormationChange:
     start, end : FormationSpec
         Same number of followers.
     t_start : float
-        Start of the change [s], >= 0.
+        Start of the change [s], >= 0 (keyword-only).
     duration : float
-        Its length [s], > 0.
+        Its length [s], > 0 (keyword-only).
 
     Raises
     ------
@@ -282,6 +279,7 @@ class FormationChange:
 
     start: FormationSpec
     end: FormationSpec
+    _: KW_ONLY  # t_start and duration are both seconds: swapped they would still pass
     t_start: float
     duration: float
     _grid: int = field(default=201, repr=False)
@@ -292,13 +290,8 @@ class FormationChange:
         if self.start.n_followers != self.end.n_followers:
             raise ValueError(f"FormationChange: start has {self.start.n_followers} followers, "
                              f"end has {self.end.n_followers}")
-        if not is_real(self.t_start) or not math.isfinite(self.t_start) or self.t_start < 0.0:
-            raise ValueError(f"FormationChange.t_start must be finite and >= 0 s, got "
-                             f"{self.t_start!r}")
-        if not is_real(self.duration) or not math.isfinite(self.duration) \
-                or self.duration <= 0.0:
-            raise ValueError(f"FormationChange.duration must be finite and > 0 s, got "
-                             f"{self.duration!r}")
+        real("FormationChange.t_start", self.t_start, NONNEGATIVE, "s")
+        real("FormationChange.duration", self.duration, POSITIVE, "s")
         s = self._profile(np.linspace(0.0, 1.0, self._grid))[0][:, None]
         l_path = self.start.l + (self.end.l - self.start.l) * s
         phi_path = self.start.phi + (self.end.phi - self.start.phi) * s
@@ -452,8 +445,7 @@ class FormationReference:
         if reading not in READINGS:
             raise ValueError(f"reading must be one of {READINGS}, got {reading!r}")
         d = RobotParams().d if d is None else d
-        if not isinstance(d, int | float) or not math.isfinite(d) or d < 0.0:
-            raise ValueError(f"d must be a finite number >= 0 m, got {d!r}")
+        d = real("d", d, NONNEGATIVE, "m")
         if reading != "rigid" and d <= 0.0:
             raise ValueError(f"reading {reading!r} needs d > 0 m (eq. 3 divides by d); use "
                              f"reading='rigid' for d = 0")

@@ -25,16 +25,16 @@ runs the same loop in the compiled kernel of :mod:`formation_lib.sim.engine` (bu
 and controllers only); ``engine="auto"`` (default) uses the kernel when it supports the case and
 numpy otherwise. ``tests/test_engine.py`` holds the two to agreed tolerances on every supported
 case. A batch of independent robots is simply a reference with many robots (e.g. a
-:func:`~formation_lib.reference.curves.circle` with per-robot radii, ``initial_error`` of shape (n,
-3),
-a :class:`~formation_lib.control.kanayama.Kanayama` with per-robot gains), with ``record`` and
-``record_every`` to keep only what is needed.
+:func:`~formation_lib.reference.curves.circle` with per-robot radii, ``initial_error`` of shape
+(n, 3), a :class:`~formation_lib.control.kanayama.Kanayama` with per-robot gains), with
+``record`` and ``record_every`` to keep only what is needed; different curves side by side are a
+:class:`~formation_lib.reference.curves.StackedReference`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 
 import numpy as np
 
@@ -64,7 +64,7 @@ from formation_lib.sim.result import (
     SimulationMetrics,
     SimulationResult,
 )
-from formation_lib.sim.spec import ENGINES, RunSpec
+from formation_lib.sim.spec import ENGINES, RunSpec, run_spec_signature
 
 __all__ = ["ENGINES", "ClosedLoop", "RunSpec", "simulate", "run", "SimulationResult",
            "SimulationMetrics", "SimulationDiverged"]
@@ -194,8 +194,6 @@ class ClosedLoop:
         return np.concatenate((pose0, eta0, np.zeros_like(eta0), u_r0 - eta0, u_r0), axis=1)
 
 
-
-
 def _check_finite_state(t: float, x: np.ndarray, names, n_states: int) -> None:
     if np.isfinite(x).all():
         return
@@ -208,7 +206,7 @@ def _check_finite_state(t: float, x: np.ndarray, names, n_states: int) -> None:
 
 def _check_envelope(t: float, x: np.ndarray, ref_pose: np.ndarray | None, names,
                     dynamics: bool, envelope: Envelope) -> None:
-    """Issue 10: stop a run whose wheel speeds or position errors leave the physical envelope
+    """Stop a run whose wheel speeds or position errors leave the physical envelope
     (:mod:`formation_lib.sim.envelope`); ``ref_pose`` None skips the position check."""
     if dynamics:
         wheels = np.abs(x[:, 3:5])
@@ -230,7 +228,6 @@ def _check_envelope(t: float, x: np.ndarray, ref_pose: np.ndarray | None, names,
 
 # steps between progress reports of the numpy loop (a few ms of work each)
 _NUMPY_REPORT = 64
-
 
 
 def _integrate(loop: ClosedLoop, reference, x: np.ndarray, n_steps: int, dt: float,
@@ -307,29 +304,8 @@ def _integrate_sampled(loop: ClosedLoop, reference, x: np.ndarray, n_steps: int,
     return x, held
 
 
-def simulate(
-    reference,
-    controller: Callable | None = None,
-    *,
-    robot: RobotParams | None = None,
-    model: RobotParams | None = None,
-    pid: PidGains | None = None,
-    t_final: float = 60.0,
-    dt: float = 1e-3,
-    initial_error=None,
-    initial_pose=None,
-    initial_wheel_speeds: str | np.ndarray = "reference",
-    wheel_limit: float | None = 15.0,
-    wheel_limit_policy: str = "scale",
-    dynamics: bool = True,
-    record_every: int = 1,
-    progress: bool = False,
-    engine: str = "auto",
-    record: str | Sequence[str] = "all",
-    control_period: float | None = None,
-    wheel_speed_noise: float | np.ndarray = 0.0,
-    seed: int | np.random.Generator | None = None,
-) -> SimulationResult | SimulationMetrics:
+def simulate(reference, controller: Callable | None = None, **options
+             ) -> SimulationResult | SimulationMetrics:
     """Simulate the closed loop of ``reference.n_robots`` robots with fixed-step RK4.
 
     Parameters
@@ -445,13 +421,17 @@ def simulate(
         100 x the wheel limit, position errors past 100 x what the robot could travel):
         time, robot and quantity named.
     """
-    return run(RunSpec(
-        reference=reference, controller=controller, robot=robot, model=model, pid=pid,
-        t_final=t_final, dt=dt, initial_error=initial_error, initial_pose=initial_pose,
-        initial_wheel_speeds=initial_wheel_speeds, wheel_limit=wheel_limit,
-        wheel_limit_policy=wheel_limit_policy, dynamics=dynamics,
-        record_every=record_every, progress=progress, engine=engine, record=record,
-        control_period=control_period, wheel_speed_noise=wheel_speed_noise, seed=seed))
+    unknown = sorted(set(options) - _OPTIONS)
+    if unknown:
+        raise TypeError(f"simulate() got an unexpected keyword argument {unknown[0]!r}; it "
+                        f"accepts {', '.join(sorted(_OPTIONS))}")
+    return run(RunSpec(reference=reference, controller=controller, **options))
+
+
+# simulate's parameters, defaults and annotations are RunSpec's fields (one declaration):
+# reference and controller positional, the others keyword-only
+simulate.__signature__ = run_spec_signature()
+_OPTIONS = frozenset(simulate.__signature__.parameters) - {"reference", "controller"}
 
 
 def run(spec: RunSpec) -> SimulationResult | SimulationMetrics:
@@ -486,7 +466,7 @@ def run(spec: RunSpec) -> SimulationResult | SimulationMetrics:
             if engine == "numba":
                 raise ValueError(f"engine='numba' cannot run this case ({exc}); use "
                                  "engine='numpy' or 'auto'") from None
-    # issue 10: the trace's size is estimated, and refused by name, before it is allocated
+    # the trace's size is estimated, and refused by name, before it is allocated
     check_memory(t_final=t_final, dt=dt, n_steps=n_steps, record=spec.record,
                  record_every=record_every, n_robots=n,
                  wanted=TRACE_FIELDS if fields is None else fields)
@@ -579,8 +559,6 @@ class _TraceRecorder:
                                 dt=float(dt), wheel_limit=float(wheel_limit))
 
 
-
-
 def _noise_source(std: np.ndarray, seed):
     """A callable drawing one (n, 2) noise sample [rad/s], or None when there is no noise."""
     if not np.any(std > 0):
@@ -592,8 +570,6 @@ def _noise_source(std: np.ndarray, seed):
 
 _DERIVED = {"kinematic_velocity_error": ("reference_velocity", "command"),
             "dynamic_velocity_error": ("wheel_reference", "wheel_speed")}
-
-
 
 
 def _raise_status(status: np.ndarray, names, dt: float, state: np.ndarray | None = None,
@@ -631,7 +607,7 @@ def _simulate_compiled(compiled, x0: np.ndarray, names, n_steps: int, dt: float,
                        reference=None):
     n = len(names)
     n_rec = n_steps // record_every + 1
-    # no array of the run's length for metrics (issue 10): the sample times are a formula
+    # no array of the run's length for metrics: the sample times are a formula
     clock = SampleClock(n_rec, record_every, dt)
     metrics = None
     if fields == "metrics":
