@@ -32,6 +32,14 @@ __all__ = ["ROW", "CURVE_KIND", "FOLLOW", "CONTROLLER_KIND", "CompiledReference"
            "CompiledController", "Unsupported"]
 
 ROW = 14
+# the row's columns by name (the kernels and the compiled forms read and write them by these
+# names only; numba reads module-level ints as compile-time constants)
+R_KIND = 0
+R_CURVE = 1  # first of the curve's 5 parameters (ParametricCurve.closed_form)
+R_FOLLOW = 6
+R_D = 7
+R_L0, R_PHI0, R_L1, R_PHI1 = 8, 9, 10, 11
+R_T_START, R_DURATION = 12, 13
 CURVE_KIND = {"circle": 0.0, "line": 1.0, "lemniscate": 2.0}
 FOLLOW = {None: 0.0, "offset": 1.0, "rigid": 2.0, "direct": 3.0}
 CONTROLLER_KIND = {"kanayama": 0, "pdc": 1, "paper-literal": 2}

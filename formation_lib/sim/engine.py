@@ -96,7 +96,11 @@ from formation_lib._compiled import (
     CompiledReference,
     Unsupported,
 )
+from formation_lib.sim import _layout as L
 from formation_lib.sim.result import METRIC_KEYS
+
+# the metric columns handed back (simulate's accumulator), in METRIC_KEYS order
+_N_ACC = L.N_METRICS
 
 __all__ = ["CompiledPlan", "Unsupported", "plan", "run", "warm_up", "KERNEL_CHANNELS",
            "METRIC_KEYS"]
@@ -106,13 +110,6 @@ KERNEL_CHANNELS = (("pose", 3), ("reference_pose", 3), ("reference_velocity", 2)
                    ("wheel_speed", 2), ("torque", 2), ("saturated", 1))
 """Signals the kernel can record, with their widths (the derived ones are differences)."""
 
-# kernel accumulator columns (the order of METRIC_KEYS): 0 pos0, 1 max pos, 2 steady pos,
-# 3 max |eth|, 4 steady |eth|, 5 band, 6 index of the last sample outside the band,
-# 7 max |w_r - w_d|, 8 steady, 9 max |v_r - v_d|, 10 steady, 11 max |eta|
-_N_ACC = 12
-# the kernel's working columns: those 12, then thresholds that spare most samples hypot and atan2
-# (see _kernel.accumulate)
-_N_WORK = 17
 
 
 def _reference_form(reference) -> CompiledReference:
@@ -224,6 +221,26 @@ def cache_dir() -> str:
     return os.path.join(base, "formation_lib", "numba")
 
 
+def shared_source_digest() -> str:
+    """A digest of the modules every kernel compiles in (equations and layouts).
+
+    numba keys a cached function by its own file only: a kernel cached before an edit of
+    :mod:`formation_lib.sim._equations` would load with the old equations inlined. The kernels
+    are therefore cached in a folder named by this digest, so such an edit starts afresh.
+    """
+    import hashlib
+
+    from formation_lib import _compiled
+    from formation_lib.sim import _layout
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    h = hashlib.sha256()
+    for path in (os.path.join(here, "_equations.py"), _layout.__file__, _compiled.__file__):
+        with open(path, "rb") as fh:
+            h.update(fh.read())
+    return f"eq-{h.hexdigest()[:16]}"
+
+
 def compiled_module(name: str):
     """Import ``formation_lib.sim.<name>``, a module of numba-cached kernels, caching in
     :func:`cache_dir`.
@@ -240,7 +257,7 @@ def compiled_module(name: str):
     import numba.core.config as numba_config
 
     previous = numba_config.CACHE_DIR
-    numba_config.CACHE_DIR = cache_dir()
+    numba_config.CACHE_DIR = os.path.join(cache_dir(), shared_source_digest())
     try:
         return importlib.import_module(full)
     finally:
@@ -393,6 +410,27 @@ def kernel_channels(channels: dict[str, np.ndarray], n: int) -> list[np.ndarray]
     return ch
 
 
+def kernel_floats(p: CompiledPlan, dt: float, frac: float, floor: float) -> np.ndarray:
+    """The floats of a run in the kernels' layout (:mod:`formation_lib.sim._layout`, ``FL_*``)."""
+    out = np.empty(L.N_FLOATS)
+    out[L.FL_PLANT:L.FL_PLANT + 8], out[L.FL_MODEL:L.FL_MODEL + 8] = p.plant, p.model
+    out[L.FL_PID:L.FL_PID + 6] = p.pid
+    out[L.FL_DT], out[L.FL_LIMIT], out[L.FL_FRAC], out[L.FL_FLOOR] = dt, p.limit, frac, floor
+    out[L.FL_WHEEL_BOUND] = float(p.wheel_bound)
+    out[L.FL_ERROR_BOUND2] = float(p.error_bound) ** 2
+    return out
+
+
+def kernel_ints(p: CompiledPlan, block: tuple[int, int], i0: int, i1: int, n_steps: int,
+                every: int, j_steady: int) -> np.ndarray:
+    """The integers of one kernel call in the kernels' layout (``_layout.I_*``)."""
+    out = np.zeros(L.N_INTS, dtype=np.int64)
+    out[L.I_R0], out[L.I_R1], out[L.I_STEP0], out[L.I_STEP1] = block[0], block[1], i0, i1
+    out[L.I_N_STEPS], out[L.I_EVERY], out[L.I_J_STEADY] = n_steps, every, j_steady
+    out[L.I_LAW], out[L.I_CLIP], out[L.I_DYN] = p.kind, p.clip, p.dynamics
+    return out
+
+
 def run(p: CompiledPlan, state0: np.ndarray, n_steps: int, dt: float, record_every: int,
         channels: dict[str, np.ndarray], metrics: dict | None, progress: bool | str = False,
         t_final: float | None = None, kernel: str | None = None
@@ -435,21 +473,22 @@ def run(p: CompiledPlan, state0: np.ndarray, n_steps: int, dt: float, record_eve
                                                metrics, progress, t_final)
     k = _build()["kernel"]
     n = p.rows.shape[0]
-    state = np.zeros((n, 11))
+    state = np.zeros((n, L.N_STATE))
     state[:, :state0.shape[1]] = state0
     heading = p.heading0.copy()
     status = np.zeros((n, 3), dtype=np.int64)
-    ch = kernel_channels(channels, n)
+    ch = tuple(kernel_channels(channels, n))
     if metrics is None:
-        acc, j_steady, frac, floor = np.zeros((0, _N_WORK)), 0, 0.0, 0.0
+        acc, j_steady, frac, floor = np.zeros((0, L.N_WORK)), 0, 0.0, 0.0
     else:
-        acc, j_steady = np.zeros((n, _N_WORK)), int(metrics["j_steady"])
+        acc, j_steady = np.zeros((n, L.N_WORK)), int(metrics["j_steady"])
         frac, floor = float(metrics["band_fraction"]), float(metrics["band_floor"])
     from formation_lib.sim.progress import Progress
 
     blocks = _robot_blocks(n, n_steps)
     size = _chunk_size(max(b[1] - b[0] for b in blocks))
-    wheel_bound, error_bound2 = float(p.wheel_bound), float(p.error_bound) ** 2
+    floats = kernel_floats(p, dt, frac, floor)
+    tables = (p.lo, p.hi, p.var, p.bits, p.F)
     pool = None
     if len(blocks) > 1:
         from concurrent.futures import ThreadPoolExecutor
@@ -461,10 +500,8 @@ def run(p: CompiledPlan, state0: np.ndarray, n_steps: int, dt: float, record_eve
             i1 = min(i0 + size, n_steps)
 
             def advance(block, i0=i0, i1=i1):
-                k(block[0], block[1], i0, i1, n_steps, dt, record_every,
-                  state, heading, p.rows, p.kind, p.gains, p.lo, p.hi, p.var, p.bits, p.F,
-                  p.plant, p.model, p.pid, p.limit, p.clip, p.dynamics, *ch, acc, j_steady,
-                  frac, floor, status, wheel_bound, error_bound2)
+                ints = kernel_ints(p, block, i0, i1, n_steps, record_every, j_steady)
+                k(ints, floats, state, heading, p.rows, p.gains, tables, ch, acc, status)
 
             if pool is None:
                 for block in blocks:
@@ -483,5 +520,5 @@ def run(p: CompiledPlan, state0: np.ndarray, n_steps: int, dt: float, record_eve
             # on an interrupt, queued blocks are dropped and running ones end their chunk
             pool.shutdown(wait=True, cancel_futures=True)
     if metrics is not None:
-        metrics["acc"][:, :_N_ACC] = acc[:, :_N_ACC]
+        metrics["acc"][:, :L.N_METRICS] = acc[:, :L.N_METRICS]
     return state, status

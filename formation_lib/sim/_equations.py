@@ -1,0 +1,570 @@
+"""The closed loop's equations, written once, as scalar numba functions (private).
+
+Both compiled kernels are drivers of a memory layout around these functions: the scalar
+kernel (:mod:`formation_lib.sim._kernel`) keeps one robot in registers and calls them once per
+RK4 stage; the vectorised kernel (:mod:`formation_lib.sim._vkernel`) calls them inside loops
+over the lanes of a structure-of-arrays block, where LLVM inlines them and widens the loop body.
+The numpy :class:`~formation_lib.sim.simulate.ClosedLoop` stays the independent reference
+implementation; this module mirrors it equation by equation (eqs. 1-4 and 10-12 of the paper,
+the computed-torque loop of Fig. 1).
+
+Every layout (states, reference row, stage outputs) is named in :mod:`formation_lib.sim._layout`.
+
+``poly``: the functions that need a sine or a cosine take this flag. True selects
+:func:`sincos` (fdlibm's polynomial, branch-free: what the loop vectoriser can widen) and
+``sqrt(a^2 + b^2)`` for ``hypot``; False libm's ``sin``/``cos``/``hypot``, the scalar kernel's
+choice. The drivers pass a constant, so after inlining only one side is left in the code.
+Kept at module level so that numba caches every function on disk (``cache=True``).
+"""
+
+import math
+
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+from formation_lib.sim._layout import (
+    D_ITE,
+    D_ITR,
+    D_KD,
+    D_KI,
+    D_KP,
+    D_KR,
+    DER_L,
+    DER_R,
+    ETA_L,
+    ETA_R,
+    F_NONE,
+    F_RIGID,
+    INT_L,
+    INT_R,
+    K_CIRCLE,
+    K_LINE,
+    O_EL,
+    O_ER,
+    O_EX,
+    O_EY,
+    O_VD,
+    O_VR,
+    O_WD,
+    O_WR,
+    P_CORIOLIS,
+    P_IDET,
+    P_IL,
+    P_IR,
+    P_L,
+    P_M11,
+    P_M12,
+    P_R,
+    Q_A,
+    Q_B,
+    Q_C,
+    Q_S,
+    Q_V,
+    Q_W,
+    Q_X,
+    Q_Y,
+    R_CURVE,
+    R_DURATION,
+    R_KIND,
+    R_L0,
+    R_L1,
+    R_PHI0,
+    R_PHI1,
+    R_T_START,
+    REF_L,
+    REF_R,
+    TH,
+    X,
+    Y,
+)
+
+jit = njit(cache=True, nogil=True, error_model="numpy")
+
+# rigid reading: the numpy reference raises below this SBC-point speed [m/s]
+RIGID_MIN_SPEED = 1e-9
+
+# --- raw loads and stores -------------------------------------------------------------------
+# Arrays reach the per-step functions as raw addresses, not as arrays: numba gives every array
+# argument of a called or inlined function an atomic reference-count increment and decrement,
+# and in this loop's branchy code its pruning pass does not remove them; profiled (perf), those
+# atomics were ~60 % of the scalar kernel's time. The kernels take the arrays (so they stay
+# alive for the whole call) and hand their data addresses down; engine.run checks the layouts.
+
+
+def _pointer(builder, addr, elem):
+    return builder.inttoptr(addr, ir.PointerType(elem))
+
+
+@intrinsic
+def load(typingctx, addr, index):
+    """The float64 at ``index`` of the buffer at address ``addr``."""
+    def codegen(context, builder, sig, args):
+        return builder.load(builder.gep(_pointer(builder, args[0], ir.DoubleType()),
+                                        [args[1]]))
+    return types.float64(types.uintp, types.intp), codegen
+
+
+@intrinsic
+def store(typingctx, addr, index, value):
+    """Write the float64 ``value`` at ``index`` of the buffer at address ``addr``."""
+    def codegen(context, builder, sig, args):
+        builder.store(args[2], builder.gep(_pointer(builder, args[0], ir.DoubleType()),
+                                           [args[1]]))
+        return context.get_dummy_value()
+    return types.void(types.uintp, types.intp, types.float64), codegen
+
+
+@intrinsic
+def store_flag(typingctx, addr, index, value):
+    """Write the bool ``value`` (one byte, as numpy stores bool) at ``index``."""
+    def codegen(context, builder, sig, args):
+        byte = builder.zext(args[2], ir.IntType(8))
+        builder.store(byte, builder.gep(_pointer(builder, args[0], ir.IntType(8)), [args[1]]))
+        return context.get_dummy_value()
+    return types.void(types.uintp, types.intp, types.boolean), codegen
+
+
+# --- the polynomial sine and cosine ----------------------------------------------------------
+# Argument reduction and kernels are those of fdlibm / FreeBSD msun (e_rem_pio2.c, k_sin.c,
+# k_cos.c, Sun Microsystems 1993): x = n pi/2 + (y0 + y1) with pi/2 split in 33-bit parts, so
+# that n * part is exact for |n| < 2^20, and the remainder in double-double; then degree-13
+# sine and degree-14 cosine minimax polynomials on [-pi/4, pi/4] (error < 1 ulp each). fdlibm
+# runs the second and third reduction steps only when the first one cancelled many bits; here
+# all three always run (branch-free, and never less accurate).
+_INVPIO2 = 6.36619772367581382433e-01    # 0x3FE45F306DC9C883
+_PIO2_1 = 1.57079632673412561417e+00     # 0x3FF921FB54400000, first 33 bits of pi/2
+_PIO2_2 = 6.07710050630396597660e-11     # 0x3DD0B4611A600000, next 33 bits
+_PIO2_2T = 2.02226624879595063154e-21    # 0x3BA3198A2E037073, pi/2 - PIO2_1 - PIO2_2
+_PIO2_3 = 2.02226624871116645580e-21     # 0x3BA3198A2E000000, next 33 bits
+_PIO2_3T = 8.47842766036889956997e-32    # 0x397B839A252049C1, the rest
+_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, \
+    -1.98412698298579493134e-04
+_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, \
+    1.58969099521155010221e-10
+_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, \
+    2.48015872894767294178e-05
+_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, \
+    -1.13596475577881948265e-11
+# adding and subtracting 1.5 * 2^52 rounds a double below 2^51 to the nearest integer (ties to
+# even) with two exact-by-construction additions: no int conversion, which AVX2 cannot widen
+_ROUND = 6755399441055744.0
+
+SINCOS_LIMIT = 1.0e6
+"""|x| [rad] up to which :func:`sincos` is accurate (the reduction needs |x| 2/pi < 2^20)."""
+
+
+@jit
+def sincos(x):
+    """(sin x, cos x), branch-free, within 1 ulp of the correctly rounded values for
+    |x| <= :data:`SINCOS_LIMIT` (``tests/test_vkernel.py`` measures it against numpy)."""
+    fn = (x * _INVPIO2 + _ROUND) - _ROUND
+    r = x - fn * _PIO2_1
+    t = r
+    w = fn * _PIO2_2
+    r = t - w
+    w = fn * _PIO2_2T - ((t - r) - w)
+    t = r
+    w = fn * _PIO2_3
+    r = t - w
+    w = fn * _PIO2_3T - ((t - r) - w)
+    y0 = r - w
+    y1 = (r - y0) - w
+    z = y0 * y0
+    v = z * y0
+    p = _S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))
+    sn = y0 - ((z * (0.5 * y1 - v * p) - y1) - v * _S1)
+    zz = z * z
+    q = z * (_C1 + z * (_C2 + z * _C3)) + zz * zz * (_C4 + z * (_C5 + z * _C6))
+    hz = 0.5 * z
+    w = 1.0 - hz
+    cs = w + (((1.0 - w) - hz) + (z * q - y0 * y1))
+    # quadrant n mod 4 from m = n - 4 round(n / 4) in {-2, -1, 0, 1, 2}
+    m = fn - 4.0 * ((fn * 0.25 + _ROUND) - _ROUND)
+    odd = m == 1.0 or m == -1.0
+    s_out = cs if odd else sn
+    c_out = sn if odd else cs
+    s_out = -s_out if (m < 0.0 or m > 1.5) else s_out
+    c_out = -c_out if (m > 0.5 or m < -1.5) else c_out
+    return s_out, c_out
+
+
+@jit
+def trig(x, poly):
+    """(sin x, cos x): the polynomial (``poly``) or libm's."""
+    if poly:
+        return sincos(x)
+    return math.sin(x), math.cos(x)
+
+
+@jit
+def wrap(a):
+    """``a`` wrapped to (-pi, pi], as :func:`formation_lib.control.errors.wrap_angle`."""
+    out = math.pi - (math.pi - a) % (2.0 * math.pi)
+    if out <= -math.pi:
+        out += 2.0 * math.pi
+    return out
+
+
+@jit
+def sinc(x):
+    return 1.0 if x == 0.0 else math.sin(x) / x
+
+
+# --- the built-in curves: p, p', p'', p''' = (x, y, dx, dy, ddx, ddy, dddx, dddy) ------------
+
+
+@jit
+def circle(cx, cy, rho, phi0, rate, t, poly):
+    """:func:`formation_lib.reference.curves.circle` (same association as the numpy one)."""
+    s, c = trig(phi0 + rate * t, poly)
+    return (cx + rho * c, cy + rho * s, -rho * rate * s, rho * rate * c,
+            -rho * rate**2 * c, -rho * rate**2 * s, rho * rate**3 * s, -rho * rate**3 * c)
+
+
+@jit
+def line(x0, y0, vx, vy, t):
+    """:func:`formation_lib.reference.curves.line`."""
+    return x0 + vx * t, y0 + vy * t, vx, vy, 0.0, 0.0, 0.0, 0.0
+
+
+@jit
+def lemniscate(a, bw, cx, cy, t, poly):
+    """:func:`formation_lib.reference.curves.lemniscate` (Gerono's, x = a sin bw t)."""
+    s1, c1 = trig(bw * t, poly)
+    s2, c2 = trig(2.0 * bw * t, poly)
+    w1, w2 = bw, 2.0 * bw
+    return (cx + a * s1, cy + 0.5 * a * s2, a * w1 * c1, 0.5 * a * w2 * c2,
+            -a * w1**2 * s1, -0.5 * a * w2**2 * s2, -a * w1**3 * c1, -0.5 * a * w2**3 * c2)
+
+
+@jit
+def curve(row, t, poly):
+    """The curve of a reference row at time t (a branch on the row's curve kind)."""
+    kind = row[R_KIND]
+    p0, p1, p2, p3, p4 = (row[R_CURVE], row[R_CURVE + 1], row[R_CURVE + 2], row[R_CURVE + 3],
+                          row[R_CURVE + 4])
+    if kind == K_CIRCLE:
+        return circle(p0, p1, p2, p3, p4, t, poly)
+    if kind == K_LINE:
+        return line(p0, p1, p2, p3, t)
+    return lemniscate(p0, p1, p2, p3, t, poly)
+
+
+# --- formations (eqs. 2-4): the follower's slot and its reference ----------------------------
+
+
+@jit
+def changing_slot(row, t, poly):
+    """(l, l', l'', cos phi, sin phi, phi', phi'') of a formation change at time t: the
+    quintic blend s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 (FormationChange) of the slots."""
+    l0, duration = row[R_L0], row[R_DURATION]
+    tau = min(max((t - row[R_T_START]) / duration, 0.0), 1.0)
+    inside = 0.0 < tau < 1.0
+    s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+    ds = 30.0 * tau**2 * (1.0 - tau) ** 2 if inside else 0.0
+    dds = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) if inside else 0.0
+    ds, dds = ds / duration, dds / duration**2
+    dl, dp = row[R_L1] - l0, row[R_PHI1] - row[R_PHI0]
+    sph, cph = trig(row[R_PHI0] + dp * s, poly)
+    return l0 + dl * s, dl * ds, dl * dds, cph, sph, dp * ds, dp * dds
+
+
+@jit
+def slot(row, t, cph, sph, poly):
+    """The follower's slot at time t: the change's, or the constant one (cos/sin of its
+    bearing precomputed by the caller)."""
+    if row[R_DURATION] > 0.0:
+        return changing_slot(row, t, poly)
+    return row[R_L0], 0.0, 0.0, cph, sph, 0.0, 0.0
+
+
+@jit
+def tangent_part(cv):
+    """The reference part of a robot tracking the curve itself: (x, y, cos theta_r,
+    sin theta_r, v_r, w_r, dx, dy, defined); theta_r = atan2(dy, dx) when it is recorded."""
+    x, y, dx, dy, ddx, ddy = cv[0], cv[1], cv[2], cv[3], cv[4], cv[5]
+    v2 = dx * dx + dy * dy
+    v = math.sqrt(v2)
+    iv = 1.0 / v
+    return x, y, dx * iv, dy * iv, v, (dx * ddy - dy * ddx) / v2, dx, dy, True
+
+
+@jit
+def _sbc(cv, fl):
+    """The leader quantities and the SBC point (FormationReference._sbc_point): cos/sin of the
+    leader heading are the unit tangent, those of sigma = theta_l + phi by the addition
+    formulas."""
+    x, y, dx, dy, ddx, ddy = cv[0], cv[1], cv[2], cv[3], cv[4], cv[5]
+    ll, l_d, cph, sph, ph_d = fl[0], fl[1], fl[3], fl[4], fl[5]
+    v2 = dx * dx + dy * dy
+    v = math.sqrt(v2)
+    cross = dx * ddy - dy * ddx
+    iv = 1.0 / v
+    wl = cross / v2
+    cl, sl = dx * iv, dy * iv
+    cb, sb = cl * cph - sl * sph, sl * cph + cl * sph
+    return (x + ll * cb, y + ll * sb, l_d + v * cph, ll * ph_d - v * sph + wl * ll, v, v2,
+            cross, wl, cl, sl, cb, sb)
+
+
+@jit
+def sbc_part(cv, fl):
+    """The reference part of an ``"offset"``/``"direct"`` follower: (SBC point x, y, a, b, v_l,
+    0, cos sigma, sin sigma, defined), finished by :func:`heading_part` with its heading."""
+    px, py, a, b, v, _, _, _, _, _, cb, sb = _sbc(cv, fl)
+    return px, py, a, b, v, 0.0, cb, sb, True
+
+
+@jit
+def rigid_part(cv, fl, poly):
+    """The reference part of a ``"rigid"`` follower (eq. 4): the SBC point moving with the
+    formation, heading theta = sigma - gamma, gamma = atan2(-b, a), by the addition formulas;
+    defined while its speed is at least :data:`RIGID_MIN_SPEED`."""
+    px, py, a, b, v, v2, cross, wl, cl, sl, cb, sb = _sbc(cv, fl)
+    dx, dy, ddx, ddy, dddx, dddy = cv[2], cv[3], cv[4], cv[5], cv[6], cv[7]
+    ll, l_d, l_dd, ph_d, ph_dd = fl[0], fl[1], fl[2], fl[5], fl[6]
+    dot = dx * ddx + dy * ddy
+    vdl = dot / v
+    wdl = (dx * dddy - dy * dddx) / v2 - 2.0 * cross * dot / (v2 * v2)
+    sig_d = wl + ph_d
+    sig_dd = wdl + ph_dd
+    velx = v * cl + l_d * cb + ll * sig_d * -sb
+    vely = v * sl + l_d * sb + ll * sig_d * cb
+    k1 = l_dd - ll * sig_d**2
+    k2 = 2.0 * l_d * sig_d + ll * sig_dd
+    accx = vdl * cl + v * wl * -sl + k1 * cb + k2 * -sb
+    accy = vdl * sl + v * wl * cl + k1 * sb + k2 * cb
+    if poly:  # branch-free: hypot is a libm call the vectoriser cannot widen
+        vf2 = a * a + b * b
+        vf = math.sqrt(vf2)
+    else:
+        vf = math.hypot(a, b)
+        vf2 = vf**2
+    cg, sg = a / vf, -b / vf
+    ct, st = cb * cg + sb * sg, sb * cg - cb * sg
+    return px, py, ct, st, vf, (velx * accy - vely * accx) / vf2, ct, st, vf >= RIGID_MIN_SPEED
+
+
+@jit
+def reference_part(row, cph, sph, t, mode, poly):
+    """The heading-free part of one robot's reference at time t (see :func:`tangent_part`,
+    :func:`sbc_part`, :func:`rigid_part`). It depends on t only, so an RK4 step evaluates it
+    at t + dt/2 and t + dt, and the t + dt value is the next step's t value."""
+    cv = curve(row, t, poly)
+    if mode == F_NONE:
+        return tangent_part(cv)
+    fl = slot(row, t, cph, sph, poly)
+    if mode == F_RIGID:
+        return rigid_part(cv, fl, poly)
+    return sbc_part(cv, fl)
+
+
+@jit
+def heading_part(q, thf, moving, od, d, poly):
+    """(x, y, cos theta_r, sin theta_r, v_r, w_r) from the reference part ``q``.
+
+    ``moving``: an ``"offset"``/``"direct"`` follower, whose reference depends on its own
+    integrated heading ``thf`` (gamma = sigma - thf, by the addition formulas); ``od`` is the
+    offset ``d`` behind the SBC point (0 for ``"direct"``), ``d`` the follower's ``d``.
+    """
+    if not moving:
+        return q[Q_X], q[Q_Y], q[Q_A], q[Q_B], q[Q_V], q[Q_W]
+    st, ct = trig(thf, poly)
+    cg, sg = q[Q_C] * ct + q[Q_S] * st, q[Q_S] * ct - q[Q_C] * st
+    return (q[Q_X] - od * ct, q[Q_Y] - od * st, ct, st, q[Q_A] * cg - q[Q_B] * sg,
+            (q[Q_A] * sg + q[Q_B] * cg) / d)
+
+
+# --- one stage of the loop: error, law, limiter, computed torque, plant ----------------------
+
+
+@jit
+def posture_error(s, rf, need_angle, poly):
+    """Posture error (eq. 10) and cos/sin of e_theta and of the robot heading.
+
+    cos and sin of e_theta = theta_r - theta come by the addition formulas (no extra trig);
+    e_theta itself, in (-pi, pi] like errors.wrap_angle, only when ``need_angle``.
+    """
+    sn, c = trig(s[TH], poly)
+    dxr, dyr = rf[0] - s[X], rf[1] - s[Y]
+    ex = c * dxr + sn * dyr
+    ey = -sn * dxr + c * dyr
+    ce, se = rf[2] * c + rf[3] * sn, rf[3] * c - rf[2] * sn
+    eth = math.atan2(se, ce) if need_angle else 0.0
+    return ex, ey, eth, ce, se, c, sn
+
+
+@jit
+def kanayama(ex, ey, ce, se, vr, wr, g):
+    """Kanayama's law (eq. 11): (v_d, w_d) with the gains ``g`` = (k_x, k_y, k_theta)."""
+    return vr * ce + g[0] * ex, wr + vr * (g[1] * ey + g[2] * se)
+
+
+@jit
+def fuzzy(kind, ex, ey, eth, ce, se, vr, wr, z):
+    """(v_d, w_d) of a fuzzy law: PDC (``kind`` 1, eq. 12) or paper-literal (2).
+
+    ``z``: its tables as addresses and sizes, (lo, hi, varying, bits, F, scratch for the
+    premise weights, n_premises, n_rules, F rows). Memberships are the clipped products of
+    :class:`~formation_lib.control.fuzzy.SectorRules`; the blend sums the rules' gains times
+    their weights.
+    """
+    lo, hi, var, bits, F, up, p, n_rules, nf = z
+    if kind == 1:
+        zs = (wr, vr * sinc(eth), ex, ey, 0.0)
+    else:
+        zs = (ex, ey, math.sin(eth), ey * ey, vr * sinc(eth))
+    for k in range(p):
+        zk = zs[k]
+        if load(var, k) != 0.0:
+            lk = load(lo, k)
+            store(up, k, min(max((zk - lk) / (load(hi, k) - lk), 0.0), 1.0))
+        else:
+            store(up, k, 1.0)
+    u0 = u1 = u2 = 0.0
+    for m in range(n_rules):
+        h = 1.0
+        for k in range(p):
+            if load(var, k) != 0.0:
+                u = load(up, k)
+                h *= u if load(bits, m * p + k) == 1.0 else 1.0 - u
+        q = m * nf * 3
+        u0 += h * (load(F, q) * ex + load(F, q + 1) * ey + load(F, q + 2) * eth)
+        u1 += h * (load(F, q + 3) * ex + load(F, q + 4) * ey + load(F, q + 5) * eth)
+        if kind == 2:
+            u2 += h * (load(F, q + 6) * ex + load(F, q + 7) * ey + load(F, q + 8) * eth)
+    if kind == 1:
+        return vr * ce - u0, wr - u1
+    return vr * ce + -u0 * ex, wr + vr * (-u1 * ey + -u2 * se)
+
+
+@jit
+def law(kind, ex, ey, eth, ce, se, vr, wr, g, z):
+    """(v_d, w_d) of the kinematic law ``kind`` (CONTROLLER_KIND)."""
+    if kind == 0:
+        return kanayama(ex, ey, ce, se, vr, wr, g)
+    return fuzzy(kind, ex, ey, eth, ce, se, vr, wr, z)
+
+
+@jit
+def wheel_references(v_d, w_d, md):
+    """Inverse kinematics of the model: the wheel-speed references (u_R, u_L) [rad/s]."""
+    return (v_d + md[P_L] * w_d) * md[P_IR], (v_d - md[P_L] * w_d) * md[P_IR]
+
+
+@jit
+def limit_wheels(ur, ul, limit, clip):
+    """The wheel limiter: (u_R, u_L, saturated). ``clip``: each wheel on its own
+    (wheel_limit_policy "clip"); else both by one factor, the turning radius kept ("scale").
+    Written as selects (branch-free, for the vectoriser)."""
+    peak = max(abs(ur), abs(ul))
+    sat = peak > limit
+    scale = limit / peak
+    cr = min(max(ur, -limit), limit) if clip else ur * scale
+    cl = min(max(ul, -limit), limit) if clip else ul * scale
+    return (cr if sat else ur), (cl if sat else ul), sat
+
+
+@jit
+def robot_rates(s, c, sn, ur, ul, pl, md, pd, dyn):
+    """Computed torque on the model ``md`` with the PID ``pd``, the Lagrange plant ``pl`` and
+    the unicycle (ClosedLoop.derivative): the 11 state rates, and (eta_R, eta_L, tau_R, tau_L).
+
+    Without dynamics (``dyn`` False) the wheels follow u exactly and the other 8 states stay
+    zero. Reciprocals replace divisions (1 ulp apart from the numpy reference's divisions).
+    """
+    er = s[ETA_R] if dyn else ur
+    el = s[ETA_L] if dyn else ul
+    edr, edl = ur - er, ul - el
+    rate_r, rate_l = (edr - s[DER_R]) * pd[D_ITE], (edl - s[DER_L]) * pd[D_ITE]
+    uraw_r, uraw_l = (ur - s[REF_R]) * pd[D_ITR], (ul - s[REF_L]) * pd[D_ITR]
+    ar = pd[D_KR] * uraw_r + pd[D_KP] * edr + pd[D_KD] * rate_r + pd[D_KI] * s[INT_R]
+    al = pd[D_KR] * uraw_l + pd[D_KP] * edl + pd[D_KD] * rate_l + pd[D_KI] * s[INT_L]
+    cm = md[P_CORIOLIS] * (0.5 * md[P_R] * (er - el) * md[P_IL])
+    tr = md[P_M11] * ar + md[P_M12] * al + cm * el
+    tl = md[P_M12] * ar + md[P_M11] * al - cm * er
+    cp = pl[P_CORIOLIS] * (0.5 * pl[P_R] * (er - el) * pl[P_IL])
+    rr, rl = tr - cp * el, tl + cp * er
+    acc_r = (pl[P_M11] * rr - pl[P_M12] * rl) * pl[P_IDET]
+    acc_l = (pl[P_M11] * rl - pl[P_M12] * rr) * pl[P_IDET]
+    v = 0.5 * pl[P_R] * (er + el)
+    w = 0.5 * pl[P_R] * (er - el) * pl[P_IL]
+    if not dyn:
+        tr = tl = acc_r = acc_l = edr = edl = rate_r = rate_l = uraw_r = uraw_l = 0.0
+    k = (v * c, v * sn, w, acc_r, acc_l, edr, edl, rate_r, rate_l, uraw_r, uraw_l)
+    return k, er, el, tr, tl
+
+
+@jit
+def stage(s, rf, need_angle, kind, g, z, pl, md, pd, limit, clip, dyn, poly):
+    """One evaluation of the closed loop at state ``s`` and reference ``rf``
+    (:func:`heading_part`): the state rates and the stage outputs (layout ``O_*``)."""
+    ex, ey, eth, ce, se, c, sn = posture_error(s, rf, need_angle, poly)
+    vr, wr = rf[4], rf[5]
+    vd, wd = law(kind, ex, ey, eth, ce, se, vr, wr, g, z)
+    ur, ul = wheel_references(vd, wd, md)
+    ur, ul, sat = limit_wheels(ur, ul, limit, clip)
+    k, er, el, tr, tl = robot_rates(s, c, sn, ur, ul, pl, md, pd, dyn)
+    return k, (ex, ey, eth, ce, se, vr, wr, vd, wd, ur, ul, er, el, tr, tl,
+               1.0 if sat else 0.0)
+
+
+# --- the RK4 step -----------------------------------------------------------------------------
+
+
+@jit
+def axpy(s, h, k):
+    """s + h k for the 11 states."""
+    return (s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3],
+            s[4] + h * k[4], s[5] + h * k[5], s[6] + h * k[6], s[7] + h * k[7],
+            s[8] + h * k[8], s[9] + h * k[9], s[10] + h * k[10])
+
+
+@jit
+def _combine(s, h6, k1, k2, k3, k4, q):
+    return s[q] + h6 * (k1[q] + 2.0 * k2[q] + 2.0 * k3[q] + k4[q])
+
+
+@jit
+def rk4_step(s, hf, cur, mid, nxt, dt, moving, od, d, need_angle1, kind, g, z, pl, md, pd,
+             limit, clip, dyn, poly):
+    """One classical RK4 step of one robot: (state, follower heading, stage-1 reference and
+    outputs). ``cur``/``mid``/``nxt``: the reference parts at t, t + dt/2 and t + dt. The
+    follower heading (a twelfth state for the ``"offset"``/``"direct"`` readings) is stepped
+    with the same stages; a curve's reference does not depend on it."""
+    half = 0.5 * dt
+    na = kind != 0  # the fuzzy laws need e_theta itself at every stage
+    ra = heading_part(cur, hf, moving, od, d, poly)
+    k1, o1 = stage(s, ra, need_angle1, kind, g, z, pl, md, pd, limit, clip, dyn, poly)
+    h1 = ra[5]
+    rm = heading_part(mid, hf + half * h1, moving, od, d, poly)
+    k2, _ = stage(axpy(s, half, k1), rm, na, kind, g, z, pl, md, pd, limit, clip, dyn, poly)
+    h2 = rm[5]
+    # the follower heading differs between stages 2 and 3; a curve's reference does not
+    rm2 = heading_part(mid, hf + half * h2, moving, od, d, poly) if moving else rm
+    k3, _ = stage(axpy(s, half, k2), rm2, na, kind, g, z, pl, md, pd, limit, clip, dyn, poly)
+    h3 = rm2[5]
+    rb = heading_part(nxt, hf + dt * h3, moving, od, d, poly)
+    k4, _ = stage(axpy(s, dt, k3), rb, na, kind, g, z, pl, md, pd, limit, clip, dyn, poly)
+    h6 = dt / 6.0
+    if moving:
+        hf = hf + h6 * (h1 + 2.0 * h2 + 2.0 * h3 + rb[5])
+    s = (_combine(s, h6, k1, k2, k3, k4, 0), _combine(s, h6, k1, k2, k3, k4, 1),
+         _combine(s, h6, k1, k2, k3, k4, 2), _combine(s, h6, k1, k2, k3, k4, 3),
+         _combine(s, h6, k1, k2, k3, k4, 4), _combine(s, h6, k1, k2, k3, k4, 5),
+         _combine(s, h6, k1, k2, k3, k4, 6), _combine(s, h6, k1, k2, k3, k4, 7),
+         _combine(s, h6, k1, k2, k3, k4, 8), _combine(s, h6, k1, k2, k3, k4, 9),
+         _combine(s, h6, k1, k2, k3, k4, 10))
+    return s, hf, ra, o1
+
+
+# --- the metrics' per-sample terms (metrics.tracking_metrics's definitions) ------------------
+
+
+@jit
+def sample_terms(o):
+    """(|e_xy|^2, |v_r - v_d|, |w_r - w_d|, max |eta|) of the stage outputs ``o``."""
+    ex, ey = o[O_EX], o[O_EY]
+    return (ex * ex + ey * ey, abs(o[O_VR] - o[O_VD]), abs(o[O_WR] - o[O_WD]),
+            max(abs(o[O_ER]), abs(o[O_EL])))
