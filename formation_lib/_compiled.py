@@ -2,10 +2,14 @@
 
 The engine (:mod:`formation_lib.sim.engine`) never imports a reference or a controller. It asks
 the object for its compiled form, ``obj.compiled_form(...)``, and runs the numpy simulator when
-the object has none (the method is missing or returns ``None``). Adding a curve or a kinematic
-law therefore touches its own module and the kernel (:mod:`formation_lib.sim._kernel`), never
-the dispatcher. This module holds the numbers both sides must agree on; it is the lowest layer
-and imports nothing of the library.
+the object has none (the method is missing or returns ``None``). Adding a built-in curve
+touches its own module (``closed_form``), :data:`CURVE_KIND`, the equations
+(:mod:`formation_lib.sim._equations`: its function and its branch in ``curve``) and the
+vectorised kernel (its lane loop in ``_vkernel.part_block``, its angle range in
+``_vkernel.angle_bound``); a built-in law its module, :data:`CONTROLLER_KIND` and
+``_equations.law``; never the dispatcher. This module holds the numbers both sides must agree
+on (the row's columns ``R_*`` by name); it is the lowest layer and imports nothing of the
+library.
 
 Reference rows
 --------------

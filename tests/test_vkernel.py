@@ -207,17 +207,21 @@ def test_kernel_choice_is_validated_and_explained(monkeypatch):
     with pytest.raises(ValueError, match="FORMATION_LIB_KERNEL must be one of"):
         engine.kernel_choice(p, 1000, 1e-3)
     monkeypatch.setattr(engine, "KERNEL", "vector")
+    # the fuzzy laws run on it (issue 18); the "clip" limiter policy does not
     pdc = engine.plan(circle(radius=np.ones(64)), make_controller("pdc"), *_defaults(), 15.0,
                       True)
-    with pytest.raises(ValueError, match="engine.KERNEL='vector' cannot run this case: a "
-                                         "fuzzy"):
-        engine.kernel_choice(pdc, 1000, 1e-3)
+    assert engine.kernel_choice(pdc, 1000, 1e-3) == "vector"
+    clip = engine.plan(circle(radius=np.ones(64)), Kanayama(), *_defaults(), 15.0, True,
+                       "clip")
+    with pytest.raises(ValueError, match="engine.KERNEL='vector' cannot run this case: "
+                                         "wheel_limit_policy='clip'"):
+        engine.kernel_choice(clip, 1000, 1e-3)
     # outside the polynomial's range the references go to the scalar kernel
     far = engine.plan(circle(radius=np.ones(64), phase=2.0e6), Kanayama(), *_defaults(),
                       15.0, True)
     assert "sincos range" in _vkernel.unsupported(far, 1000, 1e-3)
     monkeypatch.setattr(engine, "KERNEL", "auto")
-    assert engine.kernel_choice(pdc, 1000, 1e-3) == "scalar"
+    assert engine.kernel_choice(clip, 1000, 1e-3) == "scalar"
     assert engine.kernel_choice(far, 1000, 1e-3) == "scalar"
 
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_lib._array import as_float_array, broadcast_named, stack_last
-from formation_lib._compiled import CURVE_KIND, ROW, CompiledReference
+from formation_lib._compiled import CURVE_KIND, R_CURVE, R_KIND, ROW, CompiledReference
 
 __all__ = [
     "ReferenceState",
@@ -145,8 +145,8 @@ class ParametricCurve:
             return None
         params = np.atleast_2d(np.asarray(form[1], dtype=float))
         rows = np.zeros((self.n_robots, ROW))
-        rows[:, 0] = CURVE_KIND[form[0]]
-        rows[:, 1:1 + params.shape[1]] = params
+        rows[:, R_KIND] = CURVE_KIND[form[0]]
+        rows[:, R_CURVE:R_CURVE + params.shape[1]] = params
         return CompiledReference(rows, np.zeros(self.n_robots))
 
     def __call__(self, t: float) -> ReferenceState:

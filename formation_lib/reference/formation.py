@@ -100,7 +100,18 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from formation_lib._array import is_real
-from formation_lib._compiled import FOLLOW, CompiledReference
+from formation_lib._compiled import (
+    FOLLOW,
+    R_D,
+    R_DURATION,
+    R_FOLLOW,
+    R_L0,
+    R_L1,
+    R_PHI0,
+    R_PHI1,
+    R_T_START,
+    CompiledReference,
+)
 from formation_lib.reference.curves import ReferenceState
 from formation_lib.robot.params import RobotParams
 from formation_lib.robot.posture import wrap_angle
@@ -608,19 +619,20 @@ class FormationReference:
         :class:`FormationChange`.
         """
         lead = getattr(self.leader, "compiled_form", lambda: None)()
-        if lead is None or lead.rows.shape[0] != 1 or lead.rows[0, 6] != 0.0:
+        if lead is None or lead.rows.shape[0] != 1 or lead.rows[0, R_FOLLOW] != FOLLOW[None]:
             return None
         spec = self.spec
         rows = np.repeat(lead.rows, self.n_robots, axis=0)
         fol = rows[1:]
-        fol[:, 6] = FOLLOW[self.reading]
-        fol[:, 7] = self.d
+        fol[:, R_FOLLOW] = FOLLOW[self.reading]
+        fol[:, R_D] = self.d
         if type(spec) is FormationSpec:
-            fol[:, 8], fol[:, 9], fol[:, 10], fol[:, 11] = spec.l, spec.phi, spec.l, spec.phi
+            fol[:, R_L0], fol[:, R_PHI0] = spec.l, spec.phi
+            fol[:, R_L1], fol[:, R_PHI1] = spec.l, spec.phi
         elif type(spec) is FormationChange:
-            fol[:, 8], fol[:, 9] = spec.start.l, spec.start.phi
-            fol[:, 10], fol[:, 11] = spec.end.l, spec.end.phi
-            fol[:, 12], fol[:, 13] = spec.t_start, spec.duration
+            fol[:, R_L0], fol[:, R_PHI0] = spec.start.l, spec.start.phi
+            fol[:, R_L1], fol[:, R_PHI1] = spec.end.l, spec.end.phi
+            fol[:, R_T_START], fol[:, R_DURATION] = spec.t_start, spec.duration
         else:
             return None
         heading0 = np.zeros(self.n_robots)

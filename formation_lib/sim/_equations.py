@@ -189,6 +189,44 @@ def sincos(x):
     return s_out, c_out
 
 
+# --- the polynomial arctangent ---------------------------------------------------------------
+# fdlibm / FreeBSD msun s_atan.c (Sun Microsystems 1993): atan on [0, 1] by its reduction to
+# |x| < 7/16 with atan(1/2) and atan(1) as hi + lo pairs, and the degree-22 odd polynomial
+# (error < 1 ulp); here all branches as selects, for the vectoriser. atan2 from it by the
+# octant: atan(min/max), then pi/2 - r, pi - r and the sign of y (within 2 ulps).
+_ATANHI0, _ATANLO0 = 4.63647609000806093515e-01, 2.26987774529616870924e-17
+_ATANHI1, _ATANLO1 = 7.85398163397448278999e-01, 3.06161699786838301793e-17
+_AT = (3.33333333333329318027e-01, -1.99999999998764832476e-01, 1.42857142725034663711e-01,
+       -1.11111104054623557880e-01, 9.09088713343650656196e-02, -7.69187620504482999495e-02,
+       6.66107313738753120669e-02, -5.83357013379057348645e-02, 4.97687799461593236017e-02,
+       -3.65315727442169155270e-02, 1.62858201153657823623e-02)
+_PIO2_HI, _PI_HI = 1.57079632679489655800e+00, 3.14159265358979311600e+00
+
+
+@jit
+def atan2_poly(y, x):
+    """atan2(y, x) [rad], branch-free (fdlibm's atan kernel; within 2 ulps of libm's)."""
+    ay, ax = abs(y), abs(x)
+    big, small = max(ay, ax), min(ay, ax)
+    t = small / big if big > 0.0 else 0.0  # in [0, 1]
+    r1 = (2.0 * t - 1.0) / (2.0 + t)
+    r2 = (t - 1.0) / (t + 1.0)
+    mid = t >= 0.4375
+    hi_range = t >= 0.6875
+    u = (r2 if hi_range else r1) if mid else t
+    z = u * u
+    w = z * z
+    s1 = z * (_AT[0] + w * (_AT[2] + w * (_AT[4] + w * (_AT[6] + w * (_AT[8] + w * _AT[10])))))
+    s2 = w * (_AT[1] + w * (_AT[3] + w * (_AT[5] + w * (_AT[7] + w * _AT[9]))))
+    hi = _ATANHI1 if hi_range else _ATANHI0
+    lo = _ATANLO1 if hi_range else _ATANLO0
+    reduced = hi - ((u * (s1 + s2) - lo) - u)
+    r = reduced if mid else u - u * (s1 + s2)
+    r = _PIO2_HI - r if ay > ax else r
+    r = _PI_HI - r if x < 0.0 else r
+    return -r if y < 0.0 else r
+
+
 @jit
 def trig(x, poly):
     """(sin x, cos x): the polynomial (``poly``) or libm's."""

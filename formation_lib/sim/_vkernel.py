@@ -49,10 +49,11 @@ Why this design
   ``benchmarks/results.md``. Below ``engine.VECTOR_MIN_ROBOTS`` robots the padding costs more
   than the vectors save.
 
-Not vectorised (falls back to the scalar kernel, see :func:`unsupported`): the fuzzy laws
-(:class:`~formation_lib.control.pdc.PdcController`,
-:class:`~formation_lib.control.literal.LiteralPdcController`; their rule loops would need a
-lanes-inner rewrite), the ``"clip"`` limiter policy, kinematic runs without a wheel limit, and
+The fuzzy laws (:class:`~formation_lib.control.pdc.PdcController`,
+:class:`~formation_lib.control.literal.LiteralPdcController`) run stage by stage over the block,
+with their rule loop outside the lanes (:func:`fuzzy_stage`; ``e_theta`` by a polynomial
+``atan2``, ``_equations.atan2_poly``). Not vectorised (falls back to the scalar kernel, see
+:func:`unsupported`): the ``"clip"`` limiter policy, kinematic runs without a wheel limit, and
 angles outside the polynomial's reduction range (:data:`SINCOS_LIMIT`, checked before the run
 for the references and during it for the robots' headings, which then rerun on the scalar
 kernel).
@@ -68,20 +69,25 @@ from formation_lib.sim import _layout as L
 from formation_lib.sim import _vbuild
 from formation_lib.sim._equations import (
     SINCOS_LIMIT,
+    atan2_poly,
     changing_slot,
     circle,
     heading_part,
     lemniscate,
+    limit_wheels,
     line,
     load,
+    posture_error,
     rigid_part,
     rk4_step,
+    robot_rates,
     sample_terms,
     sbc_part,
     sincos,
     stage,
     store,
     tangent_part,
+    wheel_references,
     wrap,
 )
 
@@ -129,7 +135,6 @@ OUT = _rows(L.N_OUT)
 OK = _rows(1)  # 1 if the reference parts of the step were defined (rigid reading), else 0
 CHK = _rows(1)  # 0 for a healthy lane, else NaN (non-finite, stopped, or out of range)
 A = _rows(L.N_VACC)  # metric accumulators, L.V_* layout
-N_ROWS = _NEXT_ROW[0]
 
 
 @jit
@@ -256,14 +261,20 @@ def lane_step(a, r, dt, moving, final, pl, md, pd, limit, dyn, z):
     s1, hf1, ra, o = rk4_step(s, hf, cur, mid, nxt, dt, moving, od, d, False, 0, g, z, pl, md,
                               pd, limit, False, dyn, True)
     _store_stage1(a, r, s, hf, cur, ra, o)
+    _finish_lane(a, r, s1, hf1)
+
+
+@jit
+def _finish_lane(a, r, s1, hf1):
+    """Store the new state and heading of lane r, and its health (CHK) for the scalar check."""
     for q in range(L.N_STATE):
         st(a, S + q, r, s1[q])
     st(a, HF, r, hf1)
-    ok = min(cur[L.Q_OK], mid[L.Q_OK], nxt[L.Q_OK])
+    ok = min(ld(a, CUR + L.Q_OK, r), ld(a, MID + L.Q_OK, r), ld(a, NXT + L.Q_OK, r))
     st(a, OK, r, ok)
     # the t + dt reference part is the next step's t part
     for q in range(L.N_PART):
-        st(a, CUR + q, r, nxt[q])
+        st(a, CUR + q, r, ld(a, NXT + q, r))
     total = (s1[0] + s1[1] + s1[2] + s1[3] + s1[4] + s1[5] + s1[6] + s1[7] + s1[8] + s1[9]
              + s1[10])
     # 0 for a healthy lane; NaN when the state is non-finite, the rigid reference point
@@ -281,6 +292,153 @@ def step_block(a, dt, moving, final, pl, md, pd, limit, dyn, z):
     else:
         for r in range(LANES):
             lane_step(a, r, dt, False, final, pl, md, pd, limit, dyn, z)
+
+
+# --- the fuzzy laws (PDC, paper-literal): stage by stage, the rule loop outside the lanes ------
+# A rule loop inside the lane loop would stop the vectoriser (its trip count is the law's), so
+# for these laws a step runs as four stages over the block: lanes (error, memberships), then
+# rules (each a lane loop adding its share), then lanes (law, limiter, torque, plant, the RK4
+# sums). Each rule's premise factors are a + b u (a, b = 0, 1 for "u"; 1, -1 for "1 - u"; 1, 0
+# for a premise that does not vary): the same factors, in the same order, as the scalar law.
+N_PREMISES = 5  # the paper-literal law's; PDC's 4 are padded with a non-varying one
+RULE_A, RULE_B, RULE_F = 0, N_PREMISES, 2 * N_PREMISES  # columns of a rules row
+RULE_COLS = 2 * N_PREMISES + 9  # a, b, then F (3 outputs x 3 errors, zero-padded)
+
+SS = _rows(L.N_STATE)  # the stage's state
+K, KS = _rows(L.N_STATE), _rows(L.N_STATE)  # the stage's rates, and the RK4 sum of them
+E = _rows(5)  # e_x, e_y, e_theta, cos e_theta, sin e_theta
+CSN = _rows(2)  # cos and sin of the robot heading
+RF = _rows(6)  # the stage's reference (heading_part)
+U = _rows(N_PREMISES)  # memberships
+UA = _rows(3)  # the rule sums
+HPREV, HSUM = _rows(1), _rows(1)  # the last stage's w_r, and the RK4 sum of them
+N_ROWS = _NEXT_ROW[0]
+
+
+@jit
+def _mu(z, prem, k):
+    """Membership of premise k at z (1 where the premise does not vary)."""
+    lo, hi, var = load(prem, k), load(prem, N_PREMISES + k), load(prem, 2 * N_PREMISES + k)
+    u = min(max((z - lo) / (hi - lo), 0.0), 1.0)
+    return u if var != 0.0 else 1.0
+
+
+@jit
+def _memberships(a, r, law, ex, ey, eth, vr, wr, prem):
+    """Premise memberships of lane r (SectorRules: clipped, 1 where a premise is constant)."""
+    sn_e, _ = sincos(eth)
+    vs = vr * (sn_e / eth if eth != 0.0 else 1.0)  # v_r sinc(e_theta)
+    pdc = law == 1
+    zs = (wr if pdc else ex, vs if pdc else ey, ex if pdc else sn_e, ey if pdc else ey * ey,
+          0.0 if pdc else vs)
+    st(a, U, r, _mu(zs[0], prem, 0))
+    st(a, U + 1, r, _mu(zs[1], prem, 1))
+    st(a, U + 2, r, _mu(zs[2], prem, 2))
+    st(a, U + 3, r, _mu(zs[3], prem, 3))
+    st(a, U + 4, r, _mu(zs[4], prem, 4))
+
+
+@jit
+def fuzzy_stage(a, q, dt, moving, law, n_rules, rules, prem, pl, md, pd, limit, dyn):
+    """RK4 stage q (0-3) of every lane with a fuzzy law."""
+    c = (0.0, 0.5 * dt, 0.5 * dt, dt)[q]
+    slot = (CUR, MID, MID, NXT)[q]
+    for r in range(LANES):
+        s = ld11(a, S, r)
+        if q > 0:
+            s = (s[0] + c * ld(a, K, r), s[1] + c * ld(a, K + 1, r), s[2] + c * ld(a, K + 2, r),
+                 s[3] + c * ld(a, K + 3, r), s[4] + c * ld(a, K + 4, r),
+                 s[5] + c * ld(a, K + 5, r), s[6] + c * ld(a, K + 6, r),
+                 s[7] + c * ld(a, K + 7, r), s[8] + c * ld(a, K + 8, r),
+                 s[9] + c * ld(a, K + 9, r), s[10] + c * ld(a, K + 10, r))
+        hf = ld(a, HF, r)
+        thf = hf + c * ld(a, HPREV, r) if q > 0 else hf
+        rf = heading_part(ld9(a, slot, r), thf, moving, ld(a, OD, r), ld(a, P + L.R_D, r), True)
+        ex, ey, _, ce, se, cth, sth = posture_error(s, rf, False, True)
+        eth = atan2_poly(se, ce)
+        _memberships(a, r, law, ex, ey, eth, rf[4], rf[5], prem)
+        for k in range(L.N_STATE):
+            st(a, SS + k, r, s[k])
+        st(a, E, r, ex)
+        st(a, E + 1, r, ey)
+        st(a, E + 2, r, eth)
+        st(a, E + 3, r, ce)
+        st(a, E + 4, r, se)
+        st(a, CSN, r, cth)
+        st(a, CSN + 1, r, sth)
+        for k in range(6):
+            st(a, RF + k, r, rf[k])
+        for k in range(3):
+            st(a, UA + k, r, 0.0)
+    for m in range(n_rules):
+        w = m * RULE_COLS  # rule m's row
+        a0, a1, a2, a3, a4 = (load(rules, w + RULE_A), load(rules, w + RULE_A + 1),
+                              load(rules, w + RULE_A + 2), load(rules, w + RULE_A + 3),
+                              load(rules, w + RULE_A + 4))
+        b0, b1, b2, b3, b4 = (load(rules, w + RULE_B), load(rules, w + RULE_B + 1),
+                              load(rules, w + RULE_B + 2), load(rules, w + RULE_B + 3),
+                              load(rules, w + RULE_B + 4))
+        w += RULE_F
+        f = (load(rules, w), load(rules, w + 1), load(rules, w + 2), load(rules, w + 3),
+             load(rules, w + 4), load(rules, w + 5), load(rules, w + 6), load(rules, w + 7),
+             load(rules, w + 8))
+        for r in range(LANES):
+            h = ((a0 + b0 * ld(a, U, r)) * (a1 + b1 * ld(a, U + 1, r))
+                 * (a2 + b2 * ld(a, U + 2, r)) * (a3 + b3 * ld(a, U + 3, r))
+                 * (a4 + b4 * ld(a, U + 4, r)))
+            ex, ey, eth = ld(a, E, r), ld(a, E + 1, r), ld(a, E + 2, r)
+            st(a, UA, r, ld(a, UA, r) + h * (f[0] * ex + f[1] * ey + f[2] * eth))
+            st(a, UA + 1, r, ld(a, UA + 1, r) + h * (f[3] * ex + f[4] * ey + f[5] * eth))
+            st(a, UA + 2, r, ld(a, UA + 2, r) + h * (f[6] * ex + f[7] * ey + f[8] * eth))
+    pdc = law == 1
+    weight = (1.0, 2.0, 2.0, 1.0)[q]
+    for r in range(LANES):
+        ex, ey, eth, ce, se = (ld(a, E, r), ld(a, E + 1, r), ld(a, E + 2, r), ld(a, E + 3, r),
+                               ld(a, E + 4, r))
+        vr, wr = ld(a, RF + 4, r), ld(a, RF + 5, r)
+        u0, u1, u2 = ld(a, UA, r), ld(a, UA + 1, r), ld(a, UA + 2, r)
+        # as _equations.fuzzy: PDC's and the paper-literal law's outputs
+        vd = vr * ce - u0 if pdc else vr * ce + -u0 * ex
+        wd = wr - u1 if pdc else wr + vr * (-u1 * ey + -u2 * se)
+        ur, ul = wheel_references(vd, wd, md)
+        ur, ul, sat = limit_wheels(ur, ul, limit, False)
+        s = ld11(a, SS, r)
+        k, er, el, tr, tl = robot_rates(s, ld(a, CSN, r), ld(a, CSN + 1, r), ur, ul, pl, md, pd,
+                                        dyn)
+        for j in range(L.N_STATE):
+            st(a, K + j, r, k[j])
+            st(a, KS + j, r, k[j] if q == 0 else ld(a, KS + j, r) + weight * k[j])
+        st(a, HPREV, r, wr)
+        st(a, HSUM, r, wr if q == 0 else ld(a, HSUM, r) + weight * wr)
+        if q == 0:
+            o = (ex, ey, eth, ce, se, vr, wr, vd, wd, ur, ul, er, el, tr, tl,
+                 1.0 if sat else 0.0)
+            ra = (ld(a, RF, r), ld(a, RF + 1, r))
+            _store_stage1(a, r, s, ld(a, HF, r), ld9(a, CUR, r), ra, o)
+
+
+@jit
+def fuzzy_step_block(a, dt, moving, final, law, n_rules, rules, prem, pl, md, pd, limit, dyn):
+    """One RK4 step of every lane with a fuzzy law (or, with ``final``, its stage-1 outputs)."""
+    for q in range(1 if final else 4):
+        # moving as a constant in each call, so that each inlined copy has no branch on it
+        if moving:
+            fuzzy_stage(a, q, dt, True, law, n_rules, rules, prem, pl, md, pd, limit, dyn)
+        else:
+            fuzzy_stage(a, q, dt, False, law, n_rules, rules, prem, pl, md, pd, limit, dyn)
+    if final:
+        return
+    h6 = dt / 6.0
+    for r in range(LANES):
+        s = ld11(a, S, r)
+        s1 = (s[0] + h6 * ld(a, KS, r), s[1] + h6 * ld(a, KS + 1, r),
+              s[2] + h6 * ld(a, KS + 2, r), s[3] + h6 * ld(a, KS + 3, r),
+              s[4] + h6 * ld(a, KS + 4, r), s[5] + h6 * ld(a, KS + 5, r),
+              s[6] + h6 * ld(a, KS + 6, r), s[7] + h6 * ld(a, KS + 7, r),
+              s[8] + h6 * ld(a, KS + 8, r), s[9] + h6 * ld(a, KS + 9, r),
+              s[10] + h6 * ld(a, KS + 10, r))
+        hf = ld(a, HF, r)
+        _finish_lane(a, r, s1, hf + h6 * ld(a, HSUM, r) if moving else hf)
 
 
 # --- metrics (metrics.tracking_metrics's definitions, as selects) ---------------------------
@@ -429,7 +587,8 @@ def _load_block(a, b0, nb, state, heading, rows, gains, acc, metrics):
 
 
 @jit
-def kernel(ints, floats, state, heading, rows, gains, acc, gid, channels, status):
+def kernel(ints, floats, state, heading, rows, gains, rules, premises, acc, gid, channels,
+           status):
     """Advance robots ``ints[I_R0]..ints[I_R1]-1`` (one group: same curve kind, reading and
     change, ``ints[I_CURVE..I_MOVING]``) from step ``ints[I_STEP0]`` to ``ints[I_STEP1]``,
     LANES at a time; see run(). ``state``/``heading``/``rows``/``gains``/``acc``/``status``
@@ -454,6 +613,8 @@ def kernel(ints, floats, state, heading, rows, gains, acc, gid, channels, status
     j_steady, dyn = ints[L.I_J_STEADY], ints[L.I_DYN] != 0
     kind, mode = float(ints[L.I_CURVE]), float(ints[L.I_MODE])
     changing, moving = ints[L.I_CHANGING] != 0, ints[L.I_MOVING] != 0
+    law, n_rules = ints[L.I_LAW], rules.shape[0]
+    ra, pa = rules.ctypes.data, premises.ctypes.data
     metrics = acc.shape[0] > 0
     c = channels
     recording = (c[0].shape[0] + c[1].shape[0] + c[2].shape[0] + c[3].shape[0] + c[4].shape[0]
@@ -475,7 +636,11 @@ def kernel(ints, floats, state, heading, rows, gains, acc, gid, channels, status
             countdown = every - 1 if rec else countdown - 1
             part_block(a, MID, i * dt + 0.5 * dt, kind, mode, changing)
             part_block(a, NXT, (i + 1) * dt, kind, mode, changing)
-            step_block(a, dt, moving, False, pl, md, pd, limit, dyn, z)
+            if law == 0:
+                step_block(a, dt, moving, False, pl, md, pd, limit, dyn, z)
+            else:
+                fuzzy_step_block(a, dt, moving, False, law, n_rules, ra, pa, pl, md, pd, limit,
+                                 dyn)
             if rec:
                 if metrics:
                     metrics_block(a, j, j >= j_steady, frac, floor)
@@ -486,7 +651,11 @@ def kernel(ints, floats, state, heading, rows, gains, acc, gid, channels, status
                 break
         if i1 == n_steps and n_steps % every == 0:
             # the final sample: stage-1 outputs at the final state
-            step_block(a, dt, moving, True, pl, md, pd, limit, dyn, z)
+            if law == 0:
+                step_block(a, dt, moving, True, pl, md, pd, limit, dyn, z)
+            else:
+                fuzzy_step_block(a, dt, moving, True, law, n_rules, ra, pa, pl, md, pd, limit,
+                                 dyn)
             j = n_steps // every
             if metrics:
                 metrics_block(a, j, j >= j_steady, frac, floor)
@@ -510,7 +679,7 @@ def signature():
     f2, f1, i1 = t.float64[:, ::1], t.float64[::1], t.int64[::1]
     f3 = t.float64[:, :, ::1]
     channels = t.Tuple((f3,) * 8 + (t.boolean[:, ::1],))
-    return (i1, f1, f2, f1, f2, f2, f2, i1, channels, t.int64[:, ::1])
+    return (i1, f1, f2, f1, f2, f2, f2, f2, f2, i1, channels, t.int64[:, ::1])
 
 
 def compiled():
@@ -543,8 +712,6 @@ def angle_bound(p, t_final: float) -> float:
 
 def unsupported(p, n_steps: int, dt: float) -> str | None:
     """Why the vectorised kernel cannot run this plan, or None if it can."""
-    if p.kind != 0:
-        return "a fuzzy (PDC or paper-literal) controller is run by the scalar kernel only"
     if getattr(p, "clip", False):
         return "wheel_limit_policy='clip' is run by the scalar kernel only"
     if not p.dynamics and math.isinf(p.limit):
@@ -554,6 +721,27 @@ def unsupported(p, n_steps: int, dt: float) -> str | None:
     if not angle_bound(p, n_steps * dt) <= SINCOS_LIMIT:
         return f"a reference angle exceeds the polynomial sincos range ({SINCOS_LIMIT:g} rad)"
     return None
+
+
+def fuzzy_tables(p) -> tuple[np.ndarray, np.ndarray]:
+    """A fuzzy law's rules as the kernel reads them: per rule the premise factors a + b u
+    (``RULE_A``, ``RULE_B``) and the gains F flattened (``RULE_F``); and the premise box
+    (rows lo, hi, varies, padded to :data:`N_PREMISES`). Empty (no rules) for Kanayama."""
+    premises = np.zeros((3, N_PREMISES))
+    premises[1] = 1.0  # a padded premise: box [0, 1], not varying
+    if p.kind == 0:
+        return np.zeros((0, RULE_COLS)), premises
+    n_p, n_rules = p.lo.shape[0], p.bits.shape[0]
+    premises[0, :n_p], premises[1, :n_p], premises[2, :n_p] = p.lo, p.hi, p.var
+    rules = np.zeros((n_rules, RULE_COLS))
+    rules[:, RULE_A:RULE_A + N_PREMISES] = 1.0
+    for k in np.flatnonzero(p.var != 0.0):
+        one = p.bits[:, k] == 1.0
+        rules[:, RULE_A + k] = np.where(one, 0.0, 1.0)
+        rules[:, RULE_B + k] = np.where(one, 1.0, -1.0)
+    flat = p.F.reshape(n_rules, -1)
+    rules[:, RULE_F:RULE_F + flat.shape[1]] = flat
+    return rules, premises
 
 
 def _metrics_columns(vacc: np.ndarray) -> np.ndarray:
@@ -574,7 +762,7 @@ class _OutOfRange(Exception):
 
 
 def run(p, state0: np.ndarray, n_steps: int, dt: float, record_every: int,
-        channels: dict[str, np.ndarray], metrics: dict | None, progress: bool = False,
+        channels: dict[str, np.ndarray], metrics: dict | None, *, progress: bool = False,
         t_final: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`formation_lib.sim.engine.run` on the vectorised kernel (same arguments, results).
 
@@ -590,8 +778,8 @@ def run(p, state0: np.ndarray, n_steps: int, dt: float, record_every: int,
         return _run(p, state0, n_steps, dt, record_every, channels, metrics, progress,
                     t_final)
     except _OutOfRange:
-        return engine.run(p, state0, n_steps, dt, record_every, channels, metrics, progress,
-                          t_final, kernel="scalar")
+        return engine.run(p, state0, n_steps, dt, record_every, channels, metrics,
+                          progress=progress, t_final=t_final, kernel="scalar")
 
 
 def _run(p, state0, n_steps, dt, record_every, channels, metrics, progress, t_final):
@@ -641,6 +829,7 @@ def _run(p, state0, n_steps, dt, record_every, channels, metrics, progress, t_fi
     size_steps = engine._chunk_size(max(b1 - b0 for b0, b1 in blocks))
     wheel_bound = float(getattr(p, "wheel_bound", np.inf))
     floats = engine.kernel_floats(p, dt, frac, floor)
+    rules, premises = fuzzy_tables(p)
     pool = None
     if threaded and len(blocks) > 1:
         from concurrent.futures import ThreadPoolExecutor
@@ -658,7 +847,8 @@ def _run(p, state0, n_steps, dt, record_every, channels, metrics, progress, t_fi
                 ints[L.I_CURVE], ints[L.I_MODE] = int(rows[r0, L.R_KIND]), int(mode_r0)
                 ints[L.I_CHANGING] = rows[r0, L.R_DURATION] > 0.0 and mode_r0 != L.F_NONE
                 ints[L.I_MOVING] = mode_r0 == L.F_OFFSET or mode_r0 == L.F_DIRECT
-                k(ints, floats, state, heading, rows, gains, acc, gid, ch, status)
+                k(ints, floats, state, heading, rows, gains, rules, premises, acc, gid, ch,
+                  status)
 
             if pool is None:
                 for block in blocks:

@@ -41,12 +41,18 @@ Why this design
   (the difference is RK4's ``O(dt^4)`` global error on a mode of about 2 rad/s, ~1e-12 rad at
   1 ms).
 * **Kinematic laws**: :class:`~formation_lib.control.kanayama.Kanayama` (one row of gains, or one
-per
-  robot), :class:`~formation_lib.control.pdc.PdcController` and
+  per robot), :class:`~formation_lib.control.pdc.PdcController` and
   :class:`~formation_lib.control.literal.LiteralPdcController` (their rule boxes and gains are
-  copied into
-  arrays; memberships are the same clipped products as
+  copied into arrays; memberships are the same clipped products as
   :class:`~formation_lib.control.fuzzy.SectorRules`).
+* **The equations once.** Curves, formation slots, the separation-bearing readings, posture
+  error, the laws, limiter, computed torque, plant and the RK4 step are scalar numba functions
+  in :mod:`formation_lib.sim._equations`; both kernels are drivers of a memory layout around
+  them (registers here, structure-of-arrays blocks in the vectorised one), and every index
+  layout (reference row, states, stage outputs, metric accumulators, status codes, the kernels'
+  grouped arguments) is named in :mod:`formation_lib.sim._layout`. numba keys its disk cache by
+  a function's own file only, so the kernels are cached in a folder named by a digest of the
+  shared modules (:func:`shared_source_digest`): an edit of the equations recompiles them.
 * **What is stored is what is asked**: recorded channels are separate arrays, allocated only when
   requested, every ``record_every``-th step; ``record="metrics"`` keeps 12 numbers per robot,
   updated at each recorded sample with the definitions of :mod:`formation_lib.analysis.metrics`. A
@@ -56,7 +62,7 @@ per
   the maxima are exactly those of the full computation.
 * **First-call cost**: numba is imported on the first compiled run (~0.15 s) and the kernel
   (:mod:`formation_lib.sim._kernel`, top-level functions so that numba can cache them) is compiled
-  once, ~5 s, and cached on disk (``cache=True``, in :func:`cache_dir`: a user cache folder, or
+  once, 5-15 s, and cached on disk (``cache=True``, in :func:`cache_dir`: a user cache folder, or
   ``NUMBA_CACHE_DIR``); later processes load it in ~0.2 s. ``benchmarks/bench_first_call.py``
   measures both.
 * **A vectorised path for batches** (:mod:`formation_lib.sim._vkernel`, the default from
@@ -67,8 +73,8 @@ per
   compiled by LLVM's loop vectoriser to packed AVX2/AVX-512 code, 8 robots per instruction;
   ``benchmarks/bench_vector.py`` measures both kernels in one run (5-6x fewer ns per
   robot-step at 1,000 and 10,000 robots; ``benchmarks/results.md``). Its design, the LLVM
-  option it sets for its own compile only, and what it leaves to the scalar kernel (the fuzzy
-  laws) are in that module's docstring. No other engine in the lock does better here: without
+  options it sets for its own compile only, and what it leaves to the scalar kernel are in that
+  module's docstring. No other engine in the lock does better here: without
   JAX/XLA the candidates are numba's ``parallel=True``/``prange`` (threads, not vectors) and
   numpy (memory-bound, see above); numba with llvmlite is what reaches the vector units.
 * **Threads for batches.** The kernel releases the GIL and advances a range of robots, so
@@ -432,7 +438,7 @@ def kernel_ints(p: CompiledPlan, block: tuple[int, int], i0: int, i1: int, n_ste
 
 
 def run(p: CompiledPlan, state0: np.ndarray, n_steps: int, dt: float, record_every: int,
-        channels: dict[str, np.ndarray], metrics: dict | None, progress: bool | str = False,
+        channels: dict[str, np.ndarray], metrics: dict | None, *, progress: bool | str = False,
         t_final: float | None = None, kernel: str | None = None
         ) -> tuple[np.ndarray, np.ndarray]:
     """Integrate ``n_steps`` RK4 steps of every robot in ``p``.
@@ -470,7 +476,7 @@ def run(p: CompiledPlan, state0: np.ndarray, n_steps: int, dt: float, record_eve
     """
     if kernel_choice(p, n_steps, dt, kernel) == "vector":
         return compiled_module("_vkernel").run(p, state0, n_steps, dt, record_every, channels,
-                                               metrics, progress, t_final)
+                                               metrics, progress=progress, t_final=t_final)
     k = _build()["kernel"]
     n = p.rows.shape[0]
     state = np.zeros((n, L.N_STATE))

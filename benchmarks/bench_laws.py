@@ -1,0 +1,89 @@
+"""The kinematic laws per robot-step on both compiled kernels, side by side in one run (issue 18).
+
+Kanayama (per-robot gains), the paper's PDC law (``make_controller("pdc")``) and the
+paper-literal law (its rule gains random: their values do not change the work) on a batch of
+1,000 robots, each on the default circle from its own initial error (uniform in ``|e_x|,
+|e_y|, |e_theta| <= 0.5``), full loop (15 rad/s limit, computed-torque PID, dynamics, RK4 at
+1 ms), ``record="metrics"``, one thread; and one robot on the scalar kernel. Cases run
+alternately, best of ``--repeats``: the machine is shared, so the same-run ratios (to
+Kanayama on the same kernel) are the numbers to read.
+
+Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_laws.py [--repeats N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import machine  # noqa: E402
+
+from formation_lib.control.factory import make_controller  # noqa: E402
+from formation_lib.control.kanayama import Kanayama  # noqa: E402
+from formation_lib.control.literal import (  # noqa: E402
+    LiteralPdcController,
+    LiteralSpec,
+    literal_rules,
+)
+from formation_lib.reference.curves import circle  # noqa: E402
+from formation_lib.sim import engine  # noqa: E402
+from formation_lib.sim.simulate import simulate  # noqa: E402
+
+DT = 1e-3
+
+
+def _laws(n: int) -> dict:
+    rng = np.random.default_rng(0)
+    rules = literal_rules(LiteralSpec())
+    return {"kanayama": Kanayama(np.array([2.0, 16.0, 8.0]) * rng.uniform(0.5, 2.0, (n, 3))),
+            "pdc": make_controller("pdc"),
+            "paper-literal": LiteralPdcController(
+                rules, 0.5 * rng.standard_normal((rules.n_rules, 3, 3)))}
+
+
+def _time(n: int, ctrl, kernel: str, t_final: float) -> float:
+    e0 = np.random.default_rng(1).uniform(-0.5, 0.5, (n, 3))
+    engine.KERNEL = kernel
+    t0 = time.perf_counter()
+    simulate(circle(radius=np.full(n, 2.0)), ctrl, t_final=t_final, initial_error=e0,
+             engine="numba", record="metrics")
+    return (time.perf_counter() - t0) / (n * t_final / DT) * 1e9
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--quick", action="store_true", help="shorter runs")
+    args = parser.parse_args()
+    print(f"machine: {machine()}\n")
+    engine.warm_up()
+    engine.MAX_THREADS = 1
+    scale = 0.25 if args.quick else 1.0
+    cases = [(1, "scalar", 20.0 * scale), (1000, "scalar", 0.5 * scale),
+             (1000, "vector", 2.0 * scale)]
+    best: dict = {}
+    try:
+        for n, kernel, _ in cases:  # compile / load both kernels and the designs first
+            for ctrl in _laws(n).values():
+                _time(n, ctrl, kernel, 0.01)
+        for _ in range(args.repeats):
+            for n, kernel, t_final in cases:
+                for name, ctrl in _laws(n).items():
+                    key = (n, kernel, name)
+                    best[key] = min(best.get(key, np.inf), _time(n, ctrl, kernel, t_final))
+    finally:
+        engine.MAX_THREADS, engine.KERNEL = None, None
+    print("| robots | kernel | law | ns per robot-step | / Kanayama on this kernel |")
+    print("|---:|---|---|---:|---:|")
+    for (n, kernel, name), ns in best.items():
+        ratio = ns / best[(n, kernel, "kanayama")]
+        print(f"| {n:,} | {kernel} | {name} | {ns:.0f} | {ratio:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
