@@ -492,12 +492,15 @@ def wheel_references(v_d, w_d, md):
 
 
 @jit
-def limit_wheels(ur, ul, limit, clip):
+def limit_wheels(ur, ul, limit, clip, poly):
     """The wheel limiter: (u_R, u_L, saturated). ``clip``: each wheel on its own
     (wheel_limit_policy "clip"); else both by one factor, the turning radius kept ("scale").
-    Written as selects (branch-free, for the vectoriser)."""
+    ``poly`` (the vectorised kernel): as selects, branch-free; else the division only when
+    saturated (the same numbers)."""
     peak = max(abs(ur), abs(ul))
     sat = peak > limit
+    if not poly and not sat:
+        return ur, ul, False
     scale = limit / peak
     cr = min(max(ur, -limit), limit) if clip else ur * scale
     cl = min(max(ul, -limit), limit) if clip else ul * scale
@@ -505,13 +508,19 @@ def limit_wheels(ur, ul, limit, clip):
 
 
 @jit
-def robot_rates(s, c, sn, ur, ul, pl, md, pd, dyn):
+def robot_rates(s, c, sn, ur, ul, pl, md, pd, dyn, poly):
     """Computed torque on the model ``md`` with the PID ``pd``, the Lagrange plant ``pl`` and
     the unicycle (ClosedLoop.derivative): the 11 state rates, and (eta_R, eta_L, tau_R, tau_L).
 
     Without dynamics (``dyn`` False) the wheels follow u exactly and the other 8 states stay
     zero. Reciprocals replace divisions (1 ulp apart from the numpy reference's divisions).
+    ``poly``: the vectorised kernel, which computes the wheel loop and selects (branch-free);
+    the scalar kernel skips it without dynamics (the same numbers).
     """
+    if not dyn and not poly:
+        v = 0.5 * pl[P_R] * (ur + ul)
+        w = 0.5 * pl[P_R] * (ur - ul) * pl[P_IL]
+        return (v * c, v * sn, w, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), ur, ul, 0.0, 0.0
     er = s[ETA_R] if dyn else ur
     el = s[ETA_L] if dyn else ul
     edr, edl = ur - er, ul - el
@@ -542,8 +551,8 @@ def stage(s, rf, need_angle, kind, g, z, pl, md, pd, limit, clip, dyn, poly):
     vr, wr = rf[4], rf[5]
     vd, wd = law(kind, ex, ey, eth, ce, se, vr, wr, g, z)
     ur, ul = wheel_references(vd, wd, md)
-    ur, ul, sat = limit_wheels(ur, ul, limit, clip)
-    k, er, el, tr, tl = robot_rates(s, c, sn, ur, ul, pl, md, pd, dyn)
+    ur, ul, sat = limit_wheels(ur, ul, limit, clip, poly)
+    k, er, el, tr, tl = robot_rates(s, c, sn, ur, ul, pl, md, pd, dyn, poly)
     return k, (ex, ey, eth, ce, se, vr, wr, vd, wd, ur, ul, er, el, tr, tl,
                1.0 if sat else 0.0)
 

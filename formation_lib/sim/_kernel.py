@@ -51,12 +51,19 @@ def record(j, r, n, s, th_r, ra, o, ch, want):
         store(ch[L.CH_ERR], 3 * q, o[L.O_EX])
         store(ch[L.CH_ERR], 3 * q + 1, o[L.O_EY])
         store(ch[L.CH_ERR], 3 * q + 2, o[L.O_ETH])
-    # the two-wide channels: (first, second) output of each
-    for c, first in ((L.CH_CMD, L.O_VD), (L.CH_UR, L.O_UR), (L.CH_ETA, L.O_ER),
-                     (L.CH_TAU, L.O_TR)):
-        if want[c]:
-            store(ch[c], 2 * q, o[first])
-            store(ch[c], 2 * q + 1, o[first + 1])
+    # the two-wide channels (explicit: a loop indexing the tuples would spill them to memory)
+    if want[L.CH_CMD]:
+        store(ch[L.CH_CMD], 2 * q, o[L.O_VD])
+        store(ch[L.CH_CMD], 2 * q + 1, o[L.O_WD])
+    if want[L.CH_UR]:
+        store(ch[L.CH_UR], 2 * q, o[L.O_UR])
+        store(ch[L.CH_UR], 2 * q + 1, o[L.O_UL])
+    if want[L.CH_ETA]:
+        store(ch[L.CH_ETA], 2 * q, o[L.O_ER])
+        store(ch[L.CH_ETA], 2 * q + 1, o[L.O_EL])
+    if want[L.CH_TAU]:
+        store(ch[L.CH_TAU], 2 * q, o[L.O_TR])
+        store(ch[L.CH_TAU], 2 * q + 1, o[L.O_TL])
     if want[L.CH_SAT]:
         store_flag(ch[L.CH_SAT], q, o[L.O_SAT] != 0.0)
 

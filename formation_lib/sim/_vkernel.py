@@ -12,12 +12,13 @@ Why this design
 ---------------
 * **Structure of arrays, blocks of robots.** A block of :data:`LANES` robots lives in one
   scratch buffer, one row of :data:`LANES` doubles per quantity (11 states, follower heading,
-  reference parts at the three stage times, stage-1 outputs, metric accumulators: ~115 rows,
-  15 KB, inside L1). Every access is ``buffer[row * LANES + lane]`` with ``row`` and ``LANES``
-  compile-time constants, so LLVM sees one base pointer and constant distances between rows: it
-  proves the rows do not overlap and needs no runtime alias check. (The throw-away probe of
-  issue 13 used one array per quantity; there the vectoriser gives up with "too many memory
-  checks needed" unless its thresholds are raised.) The block is copied in from, and out to,
+  reference parts at the three stage times, stage-1 outputs, metric accumulators, and the
+  fuzzy laws' stage rows: ~170 rows, 22 KB, inside a 32 KB L1). Every access is
+  ``buffer[row * LANES + lane]`` with ``row`` and ``LANES`` compile-time constants, so LLVM
+  sees one base pointer and constant distances between rows: it proves the rows do not overlap
+  and needs no runtime alias check. (The throw-away probe of issue 13 used one array per
+  quantity; there the vectoriser gives up with "too many memory checks needed" unless its
+  thresholds are raised.) The block is copied in from, and out to,
   the plan's robot-major arrays once per call, which costs nothing next to the steps.
 * **Branch-free lanes.** The loop vectoriser only handles a loop body it can if-convert and
   that calls nothing it cannot widen: no ``libm`` ``sin``/``cos`` (numba has no vector math
@@ -174,6 +175,16 @@ def ld_row(a, r):
 
 
 @jit
+def st11(a, row, r, v):
+    """Store the 11-tuple v in rows row..row+10 (explicit: a loop indexing a tuple would keep
+    an inner loop in the lane loop, which the vectoriser refuses)."""
+    st_first8(a, row, r, v)
+    st(a, row + 8, r, v[8])
+    st(a, row + 9, r, v[9])
+    st(a, row + 10, r, v[10])
+
+
+@jit
 def st_first8(a, row, r, v):
     st(a, row, r, v[0])
     st(a, row + 1, r, v[1])
@@ -217,8 +228,13 @@ def part_block(a, slot, t, kind, mode, changing):
     if changing:
         for r in range(LANES):
             fl = changing_slot(ld_row(a, r), t, True)
-            for q in range(7):
-                st(a, FL + q, r, fl[q])
+            st(a, FL, r, fl[0])
+            st(a, FL + 1, r, fl[1])
+            st(a, FL + 2, r, fl[2])
+            st(a, FL + 3, r, fl[3])
+            st(a, FL + 4, r, fl[4])
+            st(a, FL + 5, r, fl[5])
+            st(a, FL + 6, r, fl[6])
     if mode == L.F_RIGID:
         for r in range(LANES):
             st_part(a, slot, r, rigid_part(ld8(a, CV, r), ld7(a, FL, r), True))
@@ -233,15 +249,16 @@ def part_block(a, slot, t, kind, mode, changing):
 @jit
 def _store_stage1(a, r, s, hf, cur, ra, o):
     """The stage-1 values, read by the metrics and the recorder on recorded steps."""
-    for q in range(3):
-        st(a, OUT_POSE + q, r, s[q])
+    st(a, OUT_POSE, r, s[0])
+    st(a, OUT_POSE + 1, r, s[1])
+    st(a, OUT_POSE + 2, r, s[2])
     st(a, OUT_HF, r, hf)
     st(a, OUT_QC, r, cur[L.Q_C])
     st(a, OUT_QS, r, cur[L.Q_S])
     st(a, OUT_RX, r, ra[0])
     st(a, OUT_RY, r, ra[1])
-    for q in range(L.N_OUT):
-        st(a, OUT + q, r, o[q])
+    st_first8(a, OUT, r, o)
+    st_first8(a, OUT + 8, r, o[8:])
 
 
 @jit
@@ -267,8 +284,7 @@ def lane_step(a, r, dt, moving, final, pl, md, pd, limit, dyn, z):
 @jit
 def _finish_lane(a, r, s1, hf1):
     """Store the new state and heading of lane r, and its health (CHK) for the scalar check."""
-    for q in range(L.N_STATE):
-        st(a, S + q, r, s1[q])
+    st11(a, S, r, s1)
     st(a, HF, r, hf1)
     ok = min(ld(a, CUR + L.Q_OK, r), ld(a, MID + L.Q_OK, r), ld(a, NXT + L.Q_OK, r))
     st(a, OK, r, ok)
@@ -357,8 +373,7 @@ def fuzzy_stage(a, q, dt, moving, law, n_rules, rules, prem, pl, md, pd, limit, 
         ex, ey, _, ce, se, cth, sth = posture_error(s, rf, False, True)
         eth = atan2_poly(se, ce)
         _memberships(a, r, law, ex, ey, eth, rf[4], rf[5], prem)
-        for k in range(L.N_STATE):
-            st(a, SS + k, r, s[k])
+        st11(a, SS, r, s)
         st(a, E, r, ex)
         st(a, E + 1, r, ey)
         st(a, E + 2, r, eth)
@@ -366,10 +381,15 @@ def fuzzy_stage(a, q, dt, moving, law, n_rules, rules, prem, pl, md, pd, limit, 
         st(a, E + 4, r, se)
         st(a, CSN, r, cth)
         st(a, CSN + 1, r, sth)
-        for k in range(6):
-            st(a, RF + k, r, rf[k])
-        for k in range(3):
-            st(a, UA + k, r, 0.0)
+        st(a, RF, r, rf[0])
+        st(a, RF + 1, r, rf[1])
+        st(a, RF + 2, r, rf[2])
+        st(a, RF + 3, r, rf[3])
+        st(a, RF + 4, r, rf[4])
+        st(a, RF + 5, r, rf[5])
+        st(a, UA, r, 0.0)
+        st(a, UA + 1, r, 0.0)
+        st(a, UA + 2, r, 0.0)
     for m in range(n_rules):
         w = m * RULE_COLS  # rule m's row
         a0, a1, a2, a3, a4 = (load(rules, w + RULE_A), load(rules, w + RULE_A + 1),
@@ -401,13 +421,17 @@ def fuzzy_stage(a, q, dt, moving, law, n_rules, rules, prem, pl, md, pd, limit, 
         vd = vr * ce - u0 if pdc else vr * ce + -u0 * ex
         wd = wr - u1 if pdc else wr + vr * (-u1 * ey + -u2 * se)
         ur, ul = wheel_references(vd, wd, md)
-        ur, ul, sat = limit_wheels(ur, ul, limit, False)
+        ur, ul, sat = limit_wheels(ur, ul, limit, False, True)
         s = ld11(a, SS, r)
         k, er, el, tr, tl = robot_rates(s, ld(a, CSN, r), ld(a, CSN + 1, r), ur, ul, pl, md, pd,
-                                        dyn)
-        for j in range(L.N_STATE):
-            st(a, K + j, r, k[j])
-            st(a, KS + j, r, k[j] if q == 0 else ld(a, KS + j, r) + weight * k[j])
+                                        dyn, True)
+        st11(a, K, r, k)
+        ks = ld11(a, KS, r)
+        st11(a, KS, r, k if q == 0 else (
+            ks[0] + weight * k[0], ks[1] + weight * k[1], ks[2] + weight * k[2],
+            ks[3] + weight * k[3], ks[4] + weight * k[4], ks[5] + weight * k[5],
+            ks[6] + weight * k[6], ks[7] + weight * k[7], ks[8] + weight * k[8],
+            ks[9] + weight * k[9], ks[10] + weight * k[10]))
         st(a, HPREV, r, wr)
         st(a, HSUM, r, wr if q == 0 else ld(a, HSUM, r) + weight * wr)
         if q == 0:
@@ -481,8 +505,8 @@ def metrics_block(a, j, steady, frac, floor):
             # the steady maxima start at 0 (key -1: any sample replaces it), as _kernel
             first = (pos, pos2, 0.0, key, se, ce, -1.0, 0.0, 1.0, max(frac * pos, floor), -1.0,
                      kw, 0.0, kv, 0.0, eta)
-            for q in range(L.N_VACC):
-                st(a, A + q, r, first[q])
+            st_first8(a, A, r, first)
+            st_first8(a, A + 8, r, first[8:])
         else:
             _max(a, r, L.V_POS2, pos2)
             _angle_max(a, r, key, se, ce, L.V_KEY)
