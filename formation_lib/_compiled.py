@@ -2,10 +2,14 @@
 
 The engine (:mod:`formation_lib.sim.engine`) never imports a reference or a controller. It asks
 the object for its compiled form, ``obj.compiled_form(...)``, and runs the numpy simulator when
-the object has none (the method is missing or returns ``None``). Adding a curve or a kinematic
-law therefore touches its own module and the kernel (:mod:`formation_lib.sim._kernel`), never
-the dispatcher. This module holds the numbers both sides must agree on; it is the lowest layer
-and imports nothing of the library.
+the object has none (the method is missing or returns ``None``). Adding a built-in curve
+touches its own module (``closed_form``), :data:`CURVE_KIND`, the equations
+(:mod:`formation_lib.sim._equations`: its function and its branch in ``curve``) and the
+vectorised kernel (its lane loop in ``_vkernel.part_block``, its angle range in
+``_vkernel.angle_bound``); a built-in law its module, :data:`CONTROLLER_KIND` and
+``_equations.law``; never the dispatcher. This module holds the numbers both sides must agree
+on (the row's columns ``R_*`` by name); it is the lowest layer and imports nothing of the
+library.
 
 Reference rows
 --------------
@@ -32,6 +36,14 @@ __all__ = ["ROW", "CURVE_KIND", "FOLLOW", "CONTROLLER_KIND", "CompiledReference"
            "CompiledController", "Unsupported"]
 
 ROW = 14
+# the row's columns by name (the kernels and the compiled forms read and write them by these
+# names only; numba reads module-level ints as compile-time constants)
+R_KIND = 0
+R_CURVE = 1  # first of the curve's 5 parameters (ParametricCurve.closed_form)
+R_FOLLOW = 6
+R_D = 7
+R_L0, R_PHI0, R_L1, R_PHI1 = 8, 9, 10, 11
+R_T_START, R_DURATION = 12, 13
 CURVE_KIND = {"circle": 0.0, "line": 1.0, "lemniscate": 2.0}
 FOLLOW = {None: 0.0, "offset": 1.0, "rigid": 2.0, "direct": 3.0}
 CONTROLLER_KIND = {"kanayama": 0, "pdc": 1, "paper-literal": 2}
