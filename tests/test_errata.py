@@ -1,5 +1,6 @@
 """Every erratum and open choice points at something that exists (no dangling references)."""
 
+import ast
 import importlib
 from pathlib import Path
 
@@ -10,14 +11,23 @@ from formation_lib.analysis.errata import ERRATA, OPEN_CHOICES
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def _test_functions(path: Path) -> set[str]:
+    """Names of the module-level test functions of a test file (parsed, not imported)."""
+    tree = ast.parse(path.read_text())
+    return {node.name for node in tree.body
+            if isinstance(node, ast.FunctionDef) and node.name.startswith("test_")}
+
+
 @pytest.mark.parametrize("erratum", ERRATA, ids=[e.where for e in ERRATA])
 def test_erratum_names_an_existing_test(erratum):
-    if erratum.test == "-":  # a wording fix (units, captions) has nothing to test
-        return
+    if erratum.test == "-":
+        pytest.skip("a wording fix (units, captions) has nothing to test")
     for ref in erratum.test.split(", "):
-        path, _, name = ref.partition("::")
-        source = (ROOT / path).read_text()
-        assert not name or f"def {name}(" in source, f"{ref} is not a test"
+        path, sep, name = ref.partition("::")
+        # a file alone says nothing about which of its tests checks the erratum
+        assert sep and name, f"{ref} names a file, not a test (file::test_name)"
+        assert (ROOT / path).is_file(), f"{path} does not exist"
+        assert name in _test_functions(ROOT / path), f"{ref} is not a test function"
 
 
 @pytest.mark.parametrize("choice", OPEN_CHOICES, ids=[c[0] for c in OPEN_CHOICES])

@@ -71,16 +71,34 @@ def test_eq11_matches_the_library_error_dynamics(rng):
                                    error_dynamics(e, v=v, w=w, v_r=v_r, w_r=w_r), atol=1e-14)
 
 
-def test_pdc_model_is_eq11_under_feedforward_plus_feedback():
+def _same_as_library(A, B, model, rng) -> None:
+    """The sympy matrices equal the library's ``model(e, v_r, w_r)`` on random points."""
+    region = Region()
+    e = _random_errors(rng, region, 50)
+    e[0, 2] = 0.0  # sinc's removable point: the library's value there is the limit 1
+    v_r, w_r = rng.uniform(*region.v_r, 50), rng.uniform(*region.w_r, 50)
+    lib_A, lib_B = model(e, v_r, w_r)
+    sc = sp.Symbol("sinc_e_theta")  # sin(x)/x, given its limit 1 at x = 0 (not numpy's sinc)
+    safe = np.where(e[:, 2] == 0.0, 1.0, np.sin(e[:, 2]) / np.where(e[:, 2] == 0.0, 1.0, e[:, 2]))
+    for sym, lib in ((A, lib_A), (B, lib_B)):
+        f = sp.lambdify((ex, ey, eth, vr, wr, sc), sym.subs(sp.sin(eth) / eth, sc), "numpy")
+        ours = np.array([np.asarray(f(*row, a, b, c), dtype=float)
+                         for row, a, b, c in zip(e, v_r, w_r, safe, strict=True)])
+        # same formula, evaluated by numpy both ways: round-off only
+        np.testing.assert_allclose(lib, ours, rtol=0, atol=1e-14)
+
+
+def test_pdc_model_is_eq11_under_feedforward_plus_feedback(rng):
     # v = v_r cos e_theta + v_b, w = w_r + w_b in eq. (11) gives A e + B u_b, sinc = sin x / x
     rhs = _eq11(vr * sp.cos(eth) + vb, wr + wb)
     A = sp.Matrix([[0, wr, 0], [-wr, 0, vr * sp.sin(eth) / eth], [0, 0, 0]])
     B = sp.Matrix([[-1, ey], [0, -ex], [0, -1]])
     assert sp.simplify(rhs - (A * sp.Matrix([ex, ey, eth]) + B * sp.Matrix([vb, wb]))) == \
         sp.zeros(3, 1)
+    _same_as_library(A, B, pdc_error_model, rng)
 
 
-def test_literal_substitution_of_eq12_into_eq11():
+def test_literal_substitution_of_eq12_into_eq11(rng):
     # eq. (12) in (11), with u_k = (k_x, k_y, k_theta) as input as eq. (13) states
     v_d = vr * sp.cos(eth) + kx * ex
     w_d = wr + ky * vr * ey + kt * vr * sp.sin(eth)
@@ -95,6 +113,7 @@ def test_literal_substitution_of_eq12_into_eq11():
     assert sp.simplify(sp.diff(rhs[0], ky) - vr) != 0
     # every entry of the derived B vanishes at e = 0: the gains act only at second order
     assert B.subs({ex: 0, ey: 0, eth: 0}) == sp.zeros(3, 3)
+    _same_as_library(A, B, literal_error_model, rng)  # and the library uses these matrices
 
 
 def test_library_models_equal_the_nonlinear_dynamics(rng):

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import warnings
 import math
 from dataclasses import dataclass
 
@@ -311,4 +312,10 @@ def certified_design(spec: PdcSpec | KanayamaLmiSpec, initial_error=None,
                                   alpha_requested=_requested_alpha(spec), note=note)
     if not all_points:
         status = dataclasses.replace(status, initial_errors=(), lyapunov=(), inside_region=())
+    if status.lowered:
+        # said out loud (not only in the status): a request of alpha = 100 1/s came back at
+        # 0.217 1/s silently before
+        warnings.warn(f"decay rate lowered: requested alpha = {_requested_alpha(spec):.3g} 1/s, "
+                      f"certified {design.alpha:.3g} 1/s (the largest certifiable for this "
+                      f"request; see controller.certification)", UserWarning, stacklevel=2)
     return design, status

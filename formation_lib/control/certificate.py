@@ -68,6 +68,14 @@ class CertificationStatus:
         return self.alpha is not None and bool(self.initial_errors) and all(self.inside)
 
     @property
+    def lowered(self) -> bool:
+        """True when a PDC design's certified rate is below the requested one (Kanayama-LMI's
+        request is only the upper end of its search, never "lowered")."""
+        return (self.design == "pdc" and self.alpha is not None
+                and self.alpha_requested is not None
+                and self.alpha < self.alpha_requested)  # as adaptive's note decides
+
+    @property
     def verdict(self) -> str:
         if self.alpha is None:
             return "not certified (no LMI certificate)"
@@ -81,7 +89,8 @@ class CertificationStatus:
         if self.alpha is not None:
             req = "" if self.alpha_requested is None else \
                 f"requested {_fmt(self.alpha_requested)} 1/s, "
-            lines.append(f"  decay rate: {req}certified {_fmt(self.alpha)} 1/s")
+            low = " (lowered: the requested rate is not certifiable)" if self.lowered else ""
+            lines.append(f"  decay rate: {req}certified {_fmt(self.alpha)} 1/s{low}")
         for e0, v, r in zip(self.initial_errors, self.lyapunov, self.inside_region,
                             strict=True):
             where = "inside the region" if r else "outside the region"

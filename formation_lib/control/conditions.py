@@ -267,6 +267,23 @@ class _LevelSet:
     def __str__(self) -> str:
         return str(self.certification())
 
+    def __repr__(self) -> str:
+        # one short line: the dataclass repr wrote every block margin (about 60) on one line
+        return self.summary()
+
+    def summary(self, margins: bool = False) -> str:
+        """A short description: rules, certified decay rate, the smallest LMI block margin; with
+        ``margins=True`` also every block's margin, one per line (``print(design)`` shows the
+        certification status instead)."""
+        worst = min(self.margins, key=lambda bm: bm.margin, default=None)
+        least = "" if worst is None else \
+            f", smallest margin {worst.margin:.3g} ({worst.block.describe()})"
+        head = (f"{type(self).__name__}({self.rules.n_rules} rules, alpha = "
+                f"{self.alpha:.3g} 1/s, {len(self.margins)} LMI blocks{least})")
+        if not margins:
+            return head
+        return "\n".join([head, *(f"  {bm.block.describe()}: {bm.margin:.3g}" for bm in self.margins)])
+
     def min_margin_by_family(self) -> dict[str, float]:
         out: dict[str, float] = {}
         for bm in self.margins:

@@ -138,7 +138,7 @@ class KanayamaLmiSpec:
         input_bound(self.region, self.robot, self.wheel_limit, self.mu)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)  # repr: _LevelSet.summary
 class KanayamaLmiDesign(_LevelSet):
     """Constant Kanayama gains with a quadratic certificate (reading 2).
 

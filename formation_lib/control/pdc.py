@@ -241,7 +241,7 @@ class PdcSpec:
         input_bound(self.region, self.robot, self.wheel_limit, self.mu)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)  # repr: _LevelSet.summary
 class PdcDesign(_LevelSet):
     """A certified T-S PDC design (reading 3).
 
@@ -396,6 +396,6 @@ class PdcController:
 
     def __repr__(self) -> str:
         return (f"PdcController({self.design.rules.n_rules} rules, alpha = "
-                f"{self.design.alpha:g} 1/s)")
+                f"{self.design.alpha:.3g} 1/s)")
 
 
