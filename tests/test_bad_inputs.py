@@ -196,6 +196,10 @@ BAD = [
     ("simulate_formation-bad-error", lambda: simulate_formation(circle(), SPEC, t_final=0.01, initial_error=[0.0, 1.0]), ValueError, r"initial_error must be"),
     # --- results ------------------------------------------------------------------------------
     ("result-unknown-robot", lambda: sim(t_final=0.002).robot("nobody"), KeyError, r"no robot named 'nobody'"),
+    ("RunSpec-t_final-negative", lambda: spec(t_final=-1.0), ValueError, r"t_final must be a finite number > 0 s, got -1.0"),
+    ("RunSpec-dt-zero", lambda: spec(t_final=1.0, dt=0.0), ValueError, r"dt must be a finite number > 0 s, got 0.0"),
+    ("tracking_metrics-steady-fraction", lambda: fl.tracking_metrics(sim(t_final=0.002), steady_fraction=2.0), ValueError, r"steady_fraction must be in \(0, 1\], got 2.0"),
+    ("tracking_metrics-band-floor", lambda: fl.tracking_metrics(sim(t_final=0.002), band_floor=-1.0), ValueError, r"band_floor must be >= 0 m, got -1.0"),
 ]
 
 
@@ -214,10 +218,36 @@ def test_threads_environment_variable_is_named(monkeypatch):
         simulate(circle(), t_final=0.01, engine="numba")
 
 
-def test_table_is_large_enough():
-    # the issue's acceptance: at least 80 bad inputs through the public API
-    assert len(BAD) >= 80
-    assert len({row[0] for row in BAD}) == len(BAD)
+def _names_called(code) -> set[str]:
+    """Global names a row's lambda (and any function nested in it) refers to."""
+    out = set(code.co_names)
+    for const in code.co_consts:
+        if hasattr(const, "co_names"):
+            out |= _names_called(const)
+    return out
+
+
+# exports that are not user input (exceptions, results) or have no refusal of their own yet
+NOT_IN_THE_TABLE = {
+    "SimulationDiverged": "an exception", "StepTooLarge": "an exception",
+    "SimulationMetrics": "a result type", "SimulationResult": "a result type",
+    "ParametricCurve": "a non-callable path is a bare TypeError (no refusal by name yet)",
+    "formation_metrics": "a single-robot result is accepted (no refusal by name yet)",
+}
+
+
+def test_table_reaches_every_public_entry_point():
+    # every export of formation_lib that takes user input is called with a bad input by some
+    # row (through the helpers sim -> simulate and spec -> RunSpec): removing an entry point's
+    # rows, or exporting a new one without any, fails here
+    helpers = {"sim": "simulate", "spec": "RunSpec"}
+    reached = set()
+    for _, call, _, _ in BAD:
+        names = _names_called(call.__code__)
+        reached |= names | {helpers[n] for n in names & set(helpers)}
+    missing = sorted(set(fl.__all__) - reached - set(NOT_IN_THE_TABLE))
+    assert not missing, f"no bad-input row for {missing}"
+    assert len({row[0] for row in BAD}) == len(BAD), "row ids repeat"
 
 
 # --- item 2: the physical envelope --------------------------------------------------------
@@ -435,6 +465,72 @@ def test_memory_estimate_counts_what_is_allocated():
     res = simulate(circle(radius=[2.0, 3.0]), t_final=0.5, record_every=10)
     held = res.time.nbytes + sum(getattr(res, f).nbytes for f in fl.sim.result.TRACE_FIELDS)
     assert record_bytes(res.time.size, 2, fl.sim.result.TRACE_FIELDS) == held
+
+
+_UNDER_RLIMIT_AS = textwrap.dedent("""
+    import resource
+    from formation_lib import circle, simulate
+    from formation_lib.sim.memory import _mapped_bytes
+    simulate(circle(), t_final=0.01)  # imports and the kernel mapped before the limit is set
+    limit = _mapped_bytes() + 2**30  # 1 GiB of address space left, as ulimit -v would leave
+    resource.setrlimit(resource.RLIMIT_AS, (limit, resource.RLIM_INFINITY))
+    try:
+        simulate(circle(), t_final=1e4)  # 1e7 samples of every signal: about 1.8 GiB
+    except ValueError as exc:
+        print(exc)
+    else:
+        print("ran")
+""")
+
+
+def test_memory_refusal_honours_rlimit_as():
+    # in a subprocess: the limit holds for the rest of a process's life; a machine that runs
+    # this suite has more than 1.8 GiB free, so only RLIMIT_AS can refuse (before: numpy's bare
+    # MemoryError, "Unable to allocate")
+    out = subprocess.run([sys.executable, "-c", _UNDER_RLIMIT_AS], capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert re.search(r"t_final = 10000 s.*about 1\.8\d* GiB, more than the .* available under "
+                     r"the address-space limit RLIMIT_AS \(ulimit -v\)", out.stdout), out.stdout
+
+
+def _fake_cgroups(tmp_path, monkeypatch, files: dict[str, str], membership: str) -> None:
+    root = tmp_path / "cgroup"
+    for rel, text in files.items():
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_text(text + "\n")
+    (tmp_path / "self-cgroup").write_text(membership)
+    monkeypatch.setattr("formation_lib.sim.memory.CGROUP_ROOT", str(root))
+    monkeypatch.setattr("formation_lib.sim.memory.PROC_SELF_CGROUP",
+                        str(tmp_path / "self-cgroup"))
+
+
+def _need(t_final: float) -> dict:
+    return dict(t_final=t_final, dt=1e-3, n_steps=int(t_final * 1e3), record="all",
+                record_every=1, n_robots=1, wanted=fl.sim.result.TRACE_FIELDS)
+
+
+@pytest.mark.parametrize("layout", ["v2", "v1"])
+def test_memory_refusal_honours_the_cgroup_limit(layout, tmp_path, monkeypatch):
+    from formation_lib.sim.memory import check_memory, record_bytes
+
+    gib = 2**30
+    if layout == "v2":  # memory.max on the job's cgroup, a tighter one on its parent
+        files = {"job/memory.max": "max", "job/memory.current": str(gib // 4),
+                 "memory.max": str(gib), "memory.current": str(gib // 4)}
+        membership, used = "0::/job\n", "memory.max = 1 GiB"
+    else:
+        files = {"memory/batch/memory.limit_in_bytes": str(gib),
+                 "memory/batch/memory.usage_in_bytes": str(gib // 4),
+                 "memory/memory.limit_in_bytes": "9223372036854771712"}  # v1's "no limit"
+        membership, used = "4:memory:/batch\n1:cpu:/\n", "memory.limit_in_bytes = 1 GiB"
+    _fake_cgroups(tmp_path, monkeypatch, files, membership)
+    per_second = record_bytes(1001, 1, fl.sim.result.TRACE_FIELDS)  # 1 s at 1 ms
+    fits = int(0.7 * gib / per_second)  # 0.7 GiB: within the 0.75 GiB the cgroup leaves
+    assert check_memory(**_need(fits)) > 0
+    with pytest.raises(ValueError, match=rf"more than the 768 MiB available under the cgroup "
+                       rf"limit {re.escape(used)}"):
+        check_memory(**_need(2 * fits))
 
 
 def test_position_envelope_in_both_engines(monkeypatch):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -65,8 +66,9 @@ def test_default_controllers_unchanged_and_printable():
 
 def test_largest_certifiable_rate_below_the_request():
     # radius 2 m at 0.2 m/s (w_r = -0.1 rad/s): 0.15 1/s is not certifiable from (0, -0.5, 0)
-    ctrl = make_controller("pdc", reference=circle(radius=2.0, speed=0.2), t_final=10.0,
-                           initial_error=(0.0, -0.5, 0.0))
+    with pytest.warns(UserWarning, match=r"decay rate lowered: requested alpha = 0\.15 1/s"):
+        ctrl = make_controller("pdc", reference=circle(radius=2.0, speed=0.2), t_final=10.0,
+                               initial_error=(0.0, -0.5, 0.0))
     d, status = ctrl.design, ctrl.certification
     assert status.certified and 0.0 < d.alpha < 0.15
     assert "not certifiable from this initial error" in status.note
@@ -74,6 +76,42 @@ def test_largest_certifiable_rate_below_the_request():
     spec = dataclasses.replace(d.spec, alpha=d.alpha + 2 * ALPHA_TOL)
     mu = input_bound(spec.region, spec.robot, spec.wheel_limit, spec.mu)
     assert not _pdc_problem(spec, pdc_rules(spec.region), mu).is_feasible(d.alpha + 2 * ALPHA_TOL)
+
+
+def test_a_lowered_decay_rate_warns_and_the_status_says_so():
+    # alpha = 100 1/s is far above anything the default region certifies from (0, -0.5, 0)
+    with pytest.warns(UserWarning) as caught:
+        ctrl = make_controller("pdc", alpha=100.0)
+    (warning,) = [w for w in caught if "decay rate lowered" in str(w.message)]
+    certified = ctrl.design.alpha
+    assert 0.0 < certified < 100.0
+    assert str(warning.message).startswith(
+        f"decay rate lowered: requested alpha = 100 1/s, certified {certified:.3g} 1/s")
+    assert warning.filename == __file__  # points at the caller of make_controller
+    assert ctrl.certification.lowered
+    assert (f"decay rate: requested 100 1/s, certified {certified:.3g} 1/s (lowered"
+            in str(ctrl.certification))
+    # a rate that is certifiable as requested is not lowered, and says nothing
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plain = make_controller("pdc", alpha=0.1)
+    assert not plain.certification.lowered and "lowered" not in str(plain.certification)
+
+
+def test_designs_and_controllers_print_a_short_summary():
+    for ctrl in (make_controller("pdc"), make_controller("kanayama-lmi")):
+        d = ctrl.design
+        for text in (repr(d), repr(ctrl)):
+            # one line: the dataclass repr wrote ~60 block margins and the matrices on one line
+            assert "\n" not in text and len(text) < 160, text
+            assert f"alpha = {d.alpha:.3g} 1/s" in text
+        worst = min(d.margins, key=lambda bm: bm.margin)
+        assert f"smallest margin {worst.margin:.3g} ({worst.block.describe()})" in repr(d)
+        # the margins on request, one block per line
+        lines = d.summary(margins=True).splitlines()
+        assert lines[0] == repr(d) and len(lines) == 1 + len(d.margins)
+        assert lines[1:] == [f"  {bm.block.describe()}: {bm.margin:.3g}" for bm in d.margins]
+        assert str(d) == str(d.certification())  # print(design): the status, as before
 
 
 def test_region_covers_every_robot_over_the_run():

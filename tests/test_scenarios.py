@@ -196,20 +196,45 @@ def test_formation_sweep(name, examples, tmp_path):
     sweep()
 
 
-def test_sweep_summary():
-    """Prints the sweep's outcome (``pytest -s``) for the closing note; runs after the sweeps."""
-    if not LOG:
-        pytest.skip("run with the sweeps")
-    print(f"\nscenario sweep: {len(LOG)} runs, {CHECKED}")
-    if RATES:
-        print(f"certified decay rate over the certified runs: min {min(RATES):.3g} 1/s, "
-              f"median {float(np.median(RATES)):.3g} 1/s")
-    alphas = [row[-1] for row in LOG if row[-1] is not None] or [math.nan]
-    print(f"decay rate of every LMI design (certified or not): min {min(alphas):.3g} 1/s, "
-          f"median {float(np.median(alphas)):.3g} 1/s")
-    lmi = iter(VERDICTS)
-    for name, mode, radius, speed, e0, t_final, alpha in LOG:
+def _summary(log, verdicts, rates, checked) -> list[str]:
+    """The sweep's outcome, one line per run after three totals (printed at the module's end)."""
+    lines = [f"scenario sweep: {len(log)} runs, {checked}"]
+    if rates:
+        lines.append(f"certified decay rate over the certified runs: min {min(rates):.3g} 1/s, "
+                     f"median {float(np.median(rates)):.3g} 1/s")
+    alphas = [row[-1] for row in log if row[-1] is not None] or [math.nan]
+    lines.append(f"decay rate of every LMI design (certified or not): min {min(alphas):.3g} "
+                 f"1/s, median {float(np.median(alphas)):.3g} 1/s")
+    lmi = iter(verdicts)
+    for name, mode, radius, speed, e0, t_final, alpha in log:
         verdict = "-" if alpha is None else ("certified" if next(lmi) else "not certified")
-        print(f"{name:12s} {mode:9s} radius {radius:4.1f} m  speed {speed:5.3f} m/s  e0 "
-              f"{tuple(float(x) for x in e0)}  t_final {t_final:4.0f} s  "
-              f"alpha {'-' if alpha is None else f'{alpha:.3g}'}  {verdict}")
+        lines.append(f"{name:12s} {mode:9s} radius {radius:4.1f} m  speed {speed:5.3f} m/s  e0 "
+                     f"{tuple(float(x) for x in e0)}  t_final {t_final:4.0f} s  "
+                     f"alpha {'-' if alpha is None else f'{alpha:.3g}'}  {verdict}")
+    return lines
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _print_the_sweep_summary():
+    """After the module's sweeps: their outcome (``pytest -s``) for the closing note."""
+    yield
+    if LOG:
+        print("\n" + "\n".join(_summary(LOG, VERDICTS, RATES, CHECKED)))
+
+
+def test_sweep_summary():
+    # a known log (runs alone, unlike the sweeps' own): every LMI run gets its verdict in order,
+    # the hand-tuned law none, and the rates are those of the certified runs only
+    log = [("kanayama", "single", 2.0, 0.5, (0.0, -0.5, 0.0), 36.0, None),
+           ("pdc", "single", 2.0, 0.5, (0.5, 0.5, 0.5), 80.0, 0.15),
+           ("pdc", "formation", 5.0, 0.3, (-0.5, 0.0, 0.0), 90.0, 0.05)]
+    lines = _summary(log, [True, False], [0.15],
+                     {"certified": 1, "not certified": 1, "no certificate": 1})
+    assert lines[0] == ("scenario sweep: 3 runs, {'certified': 1, 'not certified': 1, "
+                        "'no certificate': 1}")
+    assert lines[1] == ("certified decay rate over the certified runs: min 0.15 1/s, "
+                        "median 0.15 1/s")
+    assert "min 0.05 1/s, median 0.1 1/s" in lines[2]
+    assert [line.rsplit("  ", 1)[-1] for line in lines[3:]] == ["-", "certified",
+                                                               "not certified"]
+    assert "alpha 0.05" in lines[5] and "radius  5.0 m" in lines[5]

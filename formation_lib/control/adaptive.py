@@ -33,6 +33,7 @@ import dataclasses
 import functools
 import warnings
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -267,6 +268,15 @@ def _certified(spec, points: tuple, all_points: tuple, velocities: VelocityRange
         f"no certified design found over region {region.describe()}")
 
 
+def _caller_level() -> int:
+    """``stacklevel`` for :func:`warnings.warn` called here that names the first frame outside
+    formation_lib (the user's ``make_controller`` call, not the factory inside the library)."""
+    level, frame = 1, sys._getframe(1)
+    while frame is not None and frame.f_globals.get("__name__", "").startswith("formation_lib"):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
 def certified_design(spec: PdcSpec | KanayamaLmiSpec, initial_error=None,
                      velocities: VelocityRange | None = None):
     """The scenario's design and its certification status (module docstring; cached).
@@ -317,5 +327,6 @@ def certified_design(spec: PdcSpec | KanayamaLmiSpec, initial_error=None,
         # 0.217 1/s silently before
         warnings.warn(f"decay rate lowered: requested alpha = {_requested_alpha(spec):.3g} 1/s, "
                       f"certified {design.alpha:.3g} 1/s (the largest certifiable for this "
-                      f"request; see controller.certification)", UserWarning, stacklevel=2)
+                      f"request; see controller.certification)", UserWarning,
+                      stacklevel=_caller_level())
     return design, status
