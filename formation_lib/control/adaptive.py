@@ -31,9 +31,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import warnings
 import math
 import sys
+import warnings
 from dataclasses import dataclass
 
 import numpy as np

@@ -282,7 +282,8 @@ class _LevelSet:
                 f"{self.alpha:.3g} 1/s, {len(self.margins)} LMI blocks{least})")
         if not margins:
             return head
-        return "\n".join([head, *(f"  {bm.block.describe()}: {bm.margin:.3g}" for bm in self.margins)])
+        rows = [f"  {bm.block.describe()}: {bm.margin:.3g}" for bm in self.margins]
+        return "\n".join([head, *rows])
 
     def min_margin_by_family(self) -> dict[str, float]:
         out: dict[str, float] = {}
