@@ -4,6 +4,13 @@
 from __future__ import annotations
 
 import math
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import pandas as pd
@@ -262,6 +269,9 @@ def cluster_client():
                                        host="127.0.0.1", dashboard_address=None,
                                        worker_dashboard_address=None, timeout=60)
     try:
+        # the workers cannot import this test module: its measure travels by value
+        cloudpickle = pytest.importorskip("cloudpickle")
+        cloudpickle.register_pickle_by_value(sys.modules[__name__])
         # not the default client, so the sweep must use the one it is given
         client = distributed.Client(cluster, timeout=60, set_as_default=False)
         try:
@@ -272,26 +282,104 @@ def cluster_client():
         cluster.close(timeout=30)
 
 
+@dataclass(frozen=True)
+class WhereMetrics(TrackingMetrics):
+    """The default metrics plus the id of the process that computed the chunk (a per-worker
+    counter: which process ran which chunk), after an optional pause [s] that keeps a chunk
+    running long enough to kill its worker."""
+
+    pause: float = 0.0
+    columns: ClassVar[tuple[str, ...]] = (*TrackingMetrics.columns, "pid")
+
+    def __call__(self, result, params):
+        time.sleep(self.pause)
+        out = dict(TrackingMetrics()(result, params))
+        out["pid"] = np.full(len(out["final_x_m"]), os.getpid(), dtype=float)
+        return out
+
+
+METRICS = list(TrackingMetrics.columns)
+
+
+def _worker_pids(client) -> dict[str, int]:
+    return client.run(os.getpid)
+
+
 def test_the_sweep_on_a_local_cluster_equals_the_in_process_sweep(cluster_client, tmp_path):
+    distributed = pytest.importorskip("distributed")
     grid = small_grid()
     here = sweep(grid, chunk_size=5)
-    there = sweep(grid, chunk_size=5, client=cluster_client, timeout=120, store=tmp_path / "s")
+    workers = _worker_pids(cluster_client)
+    with distributed.get_task_stream(client=cluster_client) as stream:
+        there = sweep(grid, chunk_size=5, client=cluster_client, timeout=120,
+                      store=tmp_path / "s", measure=WhereMetrics())
     assert there.computed == (0, 1, 2)
     # the same chunks, the same points in each: identical to the last bit
-    pd.testing.assert_frame_equal(there.table, here.table, check_exact=True)
+    pd.testing.assert_frame_equal(there.table[["point", "chunk", *METRICS]],
+                                  here.table[["point", "chunk", *METRICS]], check_exact=True)
+    # the work ran on the workers: every chunk was computed by a worker process (not this one),
+    # and the scheduler's task stream holds one task per chunk, each on a worker of the cluster
+    ran_in = set(there.table["pid"].astype(int))
+    assert ran_in <= set(workers.values()) and os.getpid() not in ran_in
+    tasks = [t for t in stream.data if str(t["key"]).startswith("formation_lib-sweep-")]
+    assert sorted(int(str(t["key"]).rsplit("-", 1)[1]) for t in tasks) == [0, 1, 2]
+    assert {t["worker"] for t in tasks} <= set(workers)
     # and through the scheduler's address (a client opened and closed by the sweep)
     address = cluster_client.scheduler.address
     assert address.startswith("tcp://127.0.0.1:")
-    by_address = sweep(grid, chunk_size=5, scheduler_address=address, timeout=120)
-    pd.testing.assert_frame_equal(by_address.table, here.table, check_exact=True)
+    by_address = sweep(grid, chunk_size=5, scheduler_address=address, timeout=120,
+                       measure=WhereMetrics())
+    pd.testing.assert_frame_equal(by_address.table[METRICS], here.table[METRICS],
+                                  check_exact=True)
+    assert set(by_address.table["pid"].astype(int)) <= set(workers.values())
 
 
 def test_a_failing_chunk_on_the_cluster_is_reported_and_the_others_kept(cluster_client):
-    result = sweep(_failing_grid(), client=cluster_client, on_error="report", timeout=120)
+    result = sweep(_failing_grid(), client=cluster_client, on_error="report", timeout=120,
+                   measure=WhereMetrics())
     assert [f.points.tolist() for f in result.failures] == [[2, 3]]
     assert result.failures[0].error_type == "StepTooLarge"
-    pd.testing.assert_frame_equal(result.table, sweep(_failing_grid(), on_error="report").table,
-                                  check_exact=True)
+    # the failure came back from a worker, and the good chunks ran there too
+    assert os.getpid() not in set(result.table["pid"].astype(int))
+    pd.testing.assert_frame_equal(result.table[["point", *METRICS]],
+                                  sweep(_failing_grid(), on_error="report").table[
+                                      ["point", *METRICS]], check_exact=True)
+
+
+def test_a_worker_killed_mid_sweep_is_survived(cluster_client):
+    # 6 chunks of 2 points, each kept running 1.5 s: the worker computing the first chunk seen
+    # running is killed (SIGKILL, as the OOM killer would); its nanny starts another worker, the
+    # scheduler re-runs the lost chunk elsewhere, and the table is the in-process one
+    grid = small_grid()
+    here = sweep(grid, chunk_size=2)
+    before = _worker_pids(cluster_client)
+    done: dict = {}
+    runner = threading.Thread(target=lambda: done.update(result=sweep(
+        grid, chunk_size=2, client=cluster_client, timeout=240,
+        measure=WhereMetrics(pause=1.5))))
+    runner.start()
+    victim = None
+    deadline = time.monotonic() + 120
+    while victim is None and time.monotonic() < deadline and runner.is_alive():
+        for worker, keys in cluster_client.processing().items():
+            running = [k for k in keys if str(k).startswith("formation_lib-sweep-")]
+            if running and worker in before:
+                victim = worker, running
+                break
+        time.sleep(0.05)
+    assert victim is not None, "no sweep task was seen running on a worker"
+    os.kill(before[victim[0]], signal.SIGKILL)
+    runner.join(timeout=300)
+    assert not runner.is_alive(), "the sweep did not finish after the worker was killed"
+    result = done["result"]
+    assert result.ok and result.n_chunks == 6
+    pd.testing.assert_frame_equal(result.table[["point", "chunk", *METRICS]],
+                                  here.table[["point", "chunk", *METRICS]], check_exact=True)
+    # the killed worker's chunks were computed again, by another process
+    lost = {int(str(k).rsplit("-", 1)[1]) for k in victim[1]}
+    again = result.table[result.table["chunk"].isin(lost)]["pid"].astype(int)
+    assert len(again) and before[victim[0]] not in set(again)
+    cluster_client.wait_for_workers(2, timeout=120)  # the nanny's new worker, for later tests
 
 
 # --- the studies that run through it ---------------------------------------------------------
