@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import textwrap
 from pathlib import Path
 
@@ -59,30 +60,63 @@ QUICK_EXAMPLE = textwrap.dedent("""
     import formation_lib, os
     print(formation_lib.__file__)
     print(round(tracking_metrics(result)["robot0"]["max_position_error_m"], 3))
+    try:  # the package folder itself must refuse a write (else the test proves nothing)
+        open(os.path.join(os.path.dirname(formation_lib.__file__), "probe"), "w").close()
+        print("written")
+    except PermissionError:
+        print("refused")
 """)
 
+NOBODY = 65534  # uid and gid of nobody/nogroup (Debian, Ubuntu, Fedora, Alpine)
 
-def test_installed_read_only_outside_the_repository(tmp_path):
+
+def _unprivileged(argv: list[str]) -> list[str]:
+    """``argv`` as user nobody when the suite runs as root (root writes through any chmod).
+
+    ``setpriv`` drops to nobody keeping only CAP_DAC_READ_SEARCH (reading and searching any
+    folder: the interpreter may live under /root, mode 0700), never CAP_DAC_OVERRIDE: file
+    modes bind every write, as for any user. As a user already, ``argv`` unchanged.
+    """
+    if os.getuid() != 0:
+        return argv
+    setpriv = shutil.which("setpriv")
+    if setpriv is None:
+        pytest.skip("running as root without setpriv (util-linux): cannot drop privileges")
+    return [setpriv, f"--reuid={NOBODY}", f"--regid={NOBODY}", "--clear-groups",
+            "--inh-caps=-all,+dac_read_search", "--ambient-caps=+dac_read_search", *argv]
+
+
+def test_installed_read_only_outside_the_repository():
     # a regular (non-editable) install of the package into a folder made read-only, used from a
-    # folder outside the checkout: the numba cache must go to the user's cache, not the package
-    target = tmp_path / "site"
-    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
-                    "--no-build-isolation", "--target", str(target), str(ROOT)], check=True,
-                   capture_output=True, timeout=300)
-    for path in target.rglob("*"):
-        path.chmod(path.stat().st_mode & ~0o222)
-    work = tmp_path / "work"
-    work.mkdir()
-    env = {**os.environ, "PYTHONPATH": str(target), "XDG_CACHE_HOME": str(tmp_path / "cache")}
-    env.pop("NUMBA_CACHE_DIR", None)
+    # folder outside the checkout by a user who cannot write it (nobody, when the suite runs as
+    # root): the numba cache must go to the user's cache, not the package
+    base = Path(tempfile.mkdtemp(prefix="formation_lib-ro-"))  # not tmp_path: 0700 for root
     try:
-        out = subprocess.run([sys.executable, "-c", QUICK_EXAMPLE], cwd=work, env=env,
-                             capture_output=True, text=True, timeout=300)
-    finally:
+        base.chmod(0o755)
+        target = base / "site"
+        subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
+                        "--no-build-isolation", "--target", str(target), str(ROOT)], check=True,
+                       capture_output=True, timeout=300)
         for path in target.rglob("*"):
+            path.chmod(path.stat().st_mode & ~0o222)
+        work, cache = base / "work", base / "cache"
+        for folder in (work, cache):  # the user's own folders: writable by that user
+            folder.mkdir()
+            if os.getuid() == 0:
+                os.chown(folder, NOBODY, NOBODY)
+        env = {**os.environ, "PYTHONPATH": str(target), "XDG_CACHE_HOME": str(cache),
+               "HOME": str(work)}
+        env.pop("NUMBA_CACHE_DIR", None)
+        out = subprocess.run(_unprivileged([sys.executable, "-c", QUICK_EXAMPLE]), cwd=work,
+                             env=env, capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stderr
+        where, peak, probe = out.stdout.split()
+        assert Path(where).is_relative_to(target)
+        assert probe == "refused", "the package folder was writable: nothing was tested"
+        assert float(peak) == pytest.approx(0.5)  # the initial lateral error is the peak
+        assert any((cache / "formation_lib" / "numba").rglob("*.nbi"))
+        assert not list(target.rglob("*.nbi")), "numba wrote its cache into the package"
+    finally:
+        for path in (base / "site").rglob("*"):
             path.chmod(path.stat().st_mode | 0o200)
-    assert out.returncode == 0, out.stderr
-    where, peak = out.stdout.split()
-    assert Path(where).is_relative_to(target)
-    assert float(peak) == pytest.approx(0.5)  # the initial lateral error is the peak
-    assert any((tmp_path / "cache" / "formation_lib" / "numba").rglob("*.nbi"))
+        shutil.rmtree(base, ignore_errors=True)
