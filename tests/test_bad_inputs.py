@@ -355,15 +355,41 @@ def test_valid_extremes_still_run(engine):
     simulate(circle(radius=2.0, speed=fits * (1 - 1e-3)), t_final=0.01, engine=engine)
 
 
-def test_envelope_bounds_follow_the_scenario():
-    s = RunSpec(reference=circle(), t_final=60.0, initial_error=(0.0, -0.5, 0.0))
-    assert s.envelope.wheel_speed == 100 * 15.0  # 100 x the wheel limit
-    # 100 x (initial error + (reference speed + robot top speed) x t_final)
-    top = 0.15 * 15.0 * (1 + math.exp(-2))
-    assert s.envelope.position_error == pytest.approx(100 * (0.5 + (0.5 + top) * 60.0))
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_envelope_stops_a_run_at_the_first_step_past_its_bound(engine, monkeypatch):
+    # the diverging loop of test_position_envelope_in_both_engines (k_x = 1e4 1/s at 1 ms, the
+    # error x291 a step): its trace without any bound, then the same run with its bound; it
+    # must stop at the first step whose error is past the bound, with that step's error
+    from formation_lib.sim import envelope
+
+    law = Kanayama(np.array([1e4, 1.0, 1.0]))
+    kw = dict(dynamics=False, wheel_limit=None, initial_error=(0.1, 0.0, 0.0), engine=engine)
+    _no_step_check(monkeypatch)
+    bound = RunSpec(reference=circle(), controller=law, t_final=5.0, dynamics=False,
+                    wheel_limit=None, initial_error=(0.1, 0.0, 0.0)).envelope.position_error
+    with monkeypatch.context() as m:
+        m.setattr("formation_lib.sim.spec.envelope_bounds",
+                  lambda **kw: envelope.Envelope(math.inf, math.inf, 1.0))
+        # 8 steps: past any bound of a 5 s run (0.1 x 291^8 = 5e18 m), short of overflowing
+        free = simulate(circle(), law, t_final=0.008, **kw).position_error[:, 0]
+    first = int(np.argmax(free > bound))
+    assert free[first] > bound >= free[first - 1] and first >= 2  # crosses between samples
+    with pytest.raises(SimulationDiverged) as err:
+        simulate(circle(), law, t_final=5.0, **kw)
+    got = re.search(r"at t = ([\d.e-]+) s: .*position error = ([\d.e+]+) m, past the bound "
+                    r"([\d.e+]+) m", str(err.value))
+    assert got, str(err.value)
+    assert float(got.group(1)) == pytest.approx(first * 1e-3)  # that step, not a later one
+    assert float(got.group(2)) == pytest.approx(free[first], rel=1e-3)  # 4 digits printed
+    assert float(got.group(3)) == pytest.approx(bound, rel=1e-3)
+
+
+def test_envelope_bound_grows_with_the_initial_wheel_speeds():
     started_fast = RunSpec(reference=circle(), t_final=1.0,
                            initial_wheel_speeds=np.array([[40.0, 30.0]]))
-    assert started_fast.envelope.wheel_speed == 100 * 40.0  # the initial speeds count
+    calm = RunSpec(reference=circle(), t_final=1.0)
+    # a run started at 40 rad/s may reach 40 rad/s: its bound is not the 15 rad/s limit's
+    assert started_fast.envelope.wheel_speed == 40.0 / 15.0 * calm.envelope.wheel_speed
 
 
 # --- item 3: interrupt and progress ---------------------------------------------------------
