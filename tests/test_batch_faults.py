@@ -158,9 +158,13 @@ class Watcher:
                       f"fault point {point}")
 
     def finish(self) -> tuple[int, str, str]:
-        try:
-            self.proc.wait(timeout=BATCH_TIMEOUT)
-        except subprocess.TimeoutExpired:
+        # keep recording the kernels the batch starts until it ends: a test that calls finish()
+        # at once (no wait_for) would otherwise check "no kernel left" against an empty list
+        deadline = time.monotonic() + BATCH_TIMEOUT
+        while self.proc.poll() is None and time.monotonic() < deadline:
+            self.poll_children()
+            time.sleep(0.05)
+        if self.proc.poll() is None:
             os.killpg(self.proc.pid, signal.SIGKILL)
             self.proc.wait()
             pytest.fail(f"the batch did not end within {BATCH_TIMEOUT} s:\n{self.stderr()}")
@@ -188,6 +192,8 @@ def _assert_clean(root: Path, before: dict[str, str], w: Watcher | None = None) 
     leftovers = [p.name for p in root.iterdir() if ".staged-" in p.name or ".tmp-" in p.name]
     assert not leftovers, leftovers
     if w is not None:
+        # every batch checked here started at least one kernel (real or stub notebook)
+        assert w.kernels, "no kernel was seen under the batch: 'none left' would prove nothing"
         deadline = time.monotonic() + 10.0  # the kill is sent; the kernel may take a moment
         while w.alive_kernels() and time.monotonic() < deadline:
             time.sleep(0.1)
