@@ -136,11 +136,17 @@ def _check_against_direct(notebook: str, p: dict, out: Path) -> None:
         for robot, values in direct.items():
             _same_metrics(stored["robots"][robot], values)
     elif notebook == "pdc_design":
-        assert stored["design"]["alpha_1_per_s"] == direct.design.alpha
-        assert stored["trajectories"]["decay_ratio"] == direct.decay_ratio
+        d = direct.design
+        _same_metrics(stored["design"], dict(alpha_1_per_s=d.alpha, mu_m_per_s=d.mu,
+                                             n_rules=d.rules.n_rules, status=d.status))
+        assert stored["design"]["P"] == d.P.tolist()
+        assert stored["design"]["rule_labels"] == list(d.rules.labels())
+        assert stored["design"]["min_margin_by_family"] == d.min_margin_by_family()
+        _same_metrics(stored["trajectories"], dict(
+            decay_ratio=direct.decay_ratio, paper_start_certified=direct.paper_start_certified))
     elif notebook == "basins":
         for s_map, d_map in zip(stored["maps"], direct, strict=True):
-            _same_metrics(s_map, d_map, ["converged", "grid_points", "max_settling_time_s"])
+            _same_metrics(s_map, d_map)  # every field of every map
     elif notebook == "paper_calibration":
         from formation_lib.studies import calibration
 
@@ -151,7 +157,12 @@ def _check_against_direct(notebook: str, p: dict, out: Path) -> None:
             _same_metrics(stored["robots"][robot], values)
     elif notebook == "larger_formations":
         for run in direct:
-            assert stored["runs"][run.name]["min_inter_robot_distance_m"] == run.min_distance
+            row = stored["runs"][run.name]
+            _same_metrics(row, {k: run.metrics[k] for k in ("min_inter_robot_distance_m",
+                                                            "time_s")})
+            assert list(row["pair"]) == list(run.metrics["pair"])
+            for robot, values in run.metrics["robots"].items():
+                _same_metrics(row["robots"][robot], values)
     else:
         for case in direct.cases:
             _same_metrics(stored["robots"][case.label], case.metrics)
@@ -271,6 +282,33 @@ def test_params_file_and_set_merge(tmp_path, capsys):
     f.write_text("- not a mapping\n")
     assert runner.main(["run", "single_robot", "--params", str(f)]) == 2
     assert "mapping" in capsys.readouterr().err
+
+
+def test_a_valid_params_file_reaches_the_notebook_and_set_wins(tmp_path, monkeypatch):
+    # the notebook run itself is replaced by a copy (no kernel): what is checked is what the
+    # command hands papermill, after the contract's checks, and what it records in the folder
+    import shutil
+
+    import papermill
+
+    handed = {}
+
+    def execute(source, target, *, parameters, **kw):
+        handed.update(parameters)
+        shutil.copy(source, target)
+
+    monkeypatch.setattr(papermill, "execute_notebook", execute)
+    f = tmp_path / "p.yaml"
+    f.write_text("t_final: 5\nradius: 2.5\ninitial_error: [0.0, -0.3, 0.2]\n")
+    out = tmp_path / "out"
+    assert runner.main(["run", "single_robot", "--params", str(f), "--set", "radius=3",
+                        "--out", str(out)]) == 0
+    # the file's values, the --set value over the file's, the run folder given by the command
+    assert handed["t_final"] == 5 and handed["radius"] == 3
+    assert handed["initial_error"] == [0.0, -0.3, 0.2]
+    assert Path(handed["output_dir"]).parent == out.parent  # its staging folder, renamed after
+    recorded = json.loads((out / runner._MARKER).read_text())["parameters"]
+    assert recorded["radius"] == 3 and recorded["t_final"] == 5
 
 
 def test_out_refuses_a_folder_it_did_not_write(tmp_path, capsys):
