@@ -339,13 +339,15 @@ def test_valid_extremes_still_run(engine):
     assert np.isfinite(huge["max_position_error_m"][0])
     assert huge["max_wheel_speed_rad_s"][0] < 15.0 * 1.135 + 1.0  # limit, overshoot, chatter
     # a 1e6 m initial error: the robot drives towards its reference at the wheel limit
-    far = simulate(circle(), t_final=10.0, initial_error=(1e6, 0.0, 0.0), engine=engine,
+    # (numpy: 2 s, not 10 s: the property holds at every instant and the python loop is slow)
+    long = 10.0 if engine == "numba" else 2.0
+    far = simulate(circle(), t_final=long, initial_error=(1e6, 0.0, 0.0), engine=engine,
                    record="metrics")
     assert far["initial_position_error_m"][0] == 1e6
     assert far["max_position_error_m"][0] <= 1e6 + 1.0  # never farther than it started
     # a wheel limit of 1e-6 rad/s on a circle slow enough for it (speed <= R W / (1 + L/rho))
     slow = circle(radius=2.0, speed=1e-7)
-    tiny = simulate(slow, t_final=5.0, wheel_limit=1e-6, initial_error=e0, engine=engine,
+    tiny = simulate(slow, t_final=min(long, 5.0), wheel_limit=1e-6, initial_error=e0, engine=engine,
                     record="metrics")
     assert tiny["max_wheel_speed_rad_s"][0] <= 1e-6 * 1.135  # the limit and the overshoot
     # the largest speed the refusal names is accepted
@@ -466,13 +468,14 @@ def _peak_bytes(t_final: float, **kw) -> int:
 
 
 @pytest.mark.parametrize("engine, short, long", [("numba", 20.0, 200.0),
-                                                 ("numpy", 1.5, 6.0)])
+                                                 ("numpy", 0.5, 3.0)])
 def test_metrics_memory_does_not_grow_with_the_run(engine, short, long):
     kw = dict(engine=engine, dynamics=engine == "numba", initial_error=(0.0, -0.5, 0.0))
     small = _peak_bytes(t_final=short, **kw)
     big = _peak_bytes(t_final=long, **kw)
-    # the long run has 4500 (numpy) or 180,000 (numba) more samples: one float64 per sample
-    # would add 36 kB or 1.4 MB; the peak may differ only by allocator noise (8 kB)
+    # the long run has 2500 (numpy) or 180,000 (numba) more samples: one float64 per sample
+    # would add 20 kB or 1.4 MB; the peak may differ only by allocator noise (8 kB). (numpy at
+    # 1.5/6 s cost 10 min under load with tracemalloc on: 0.5/3 s discriminates as well)
     assert big - small < 8192, (small, big)
 
 

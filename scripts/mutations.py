@@ -1,0 +1,224 @@
+"""Test of the tests (issue 20): each mutation breaks what a test's name promises, and that test
+must then fail.
+
+Every mutation is applied to a temporary copy of the checkout (the tracked and new files, no
+.venv), the named tests run there with this interpreter (``python -m pytest`` from the copy, so
+the copy's formation_lib is imported, not the editable install's), and the mutation is reverted
+before the next one. A mutation whose test still passes is a test that cannot fail: reported,
+exit status 1.
+
+    python scripts/mutations.py            # the quick ones (about 5 min on a loaded machine)
+    python scripts/mutations.py --all      # also the notebook / install / batch ones (slow)
+    python scripts/mutations.py --list
+    python scripts/mutations.py --only cluster-in-process envelope-check
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@dataclass(frozen=True)
+class Mutation:
+    name: str
+    finding: str  # what the issue found (the test that could not fail)
+    path: str  # file mutated, relative to the checkout
+    old: str  # exact text replaced (must occur once)
+    new: str
+    tests: tuple[str, ...]  # node ids that must fail
+    slow: bool = False
+    env: dict = field(default_factory=dict)
+
+
+MUTATIONS = [
+    Mutation("summary-verdicts", "test_scenarios.py test_sweep_summary asserted nothing",
+             "tests/test_scenarios.py",
+             'verdict = "-" if alpha is None else ("certified" if next(lmi) else "not certified")',
+             'verdict = "-" if alpha is None else "certified"',
+             ("tests/test_scenarios.py::test_sweep_summary",)),
+    Mutation("table-loses-an-entry-point", "test_table_is_large_enough checked its own table",
+             "tests/test_bad_inputs.py",
+             "lambda: fl.tracking_metrics(sim(t_final=0.002), steady_fraction=2.0)",
+             "lambda: fl.simulate(circle(), t_final=0.002, steady_fraction=2.0)",
+             ("tests/test_bad_inputs.py::test_table_reaches_every_public_entry_point",)),
+    Mutation("erratum-names-a-file", "test_errata: 13 of 15 checked only that a file exists",
+             "formation_lib/analysis/errata.py",
+             '"tests/test_models.py::test_body_velocity_and_wheel_speeds_are_inverse"',
+             '"tests/test_models.py"',
+             ("tests/test_errata.py::test_erratum_names_an_existing_test",)),
+    Mutation("erratum-names-a-missing-test", "test_errata: a renamed test went unnoticed",
+             "tests/test_models.py",
+             "def test_body_velocity_and_wheel_speeds_are_inverse(",
+             "def test_body_velocity_and_wheel_speeds_are_inverse_renamed(",
+             ("tests/test_errata.py::test_erratum_names_an_existing_test",)),
+    Mutation("cluster-in-process", "test_sweep: an in-process loop passed both cluster tests",
+             "formation_lib/studies/sweep.py",
+             "    own = None\n    if client is None:\n        own = client = Client(",
+             "    for index in todo:  # MUTATION: the chunks run here, not on the workers\n"
+             "        arrived(index, run_chunk(task(index)))\n"
+             "    return\n"
+             "    own = None\n    if client is None:\n        own = client = Client(",
+             ("tests/test_sweep.py::test_the_sweep_on_a_local_cluster_equals_the_in_process_sweep",
+              "tests/test_sweep.py::test_a_failing_chunk_on_the_cluster_is_reported_and_the_"
+              "others_kept")),
+    Mutation("cluster-lost-worker-not-retried",
+             "test_sweep: nothing showed a killed worker is survived",
+             "tests/test_sweep.py", "    victim = None\n",
+             "    victim = None\n",
+             ("tests/test_sweep.py::test_a_worker_killed_mid_sweep_is_survived",),
+             env={"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0"}),
+    Mutation("set-loses-to-params", "test_run_command: --set wins over --params never exercised",
+             "formation_lib/runner.py",
+             "            params[name] = value\n",
+             "            params.setdefault(name, value)  # MUTATION: the file wins\n",
+             ("tests/test_run_command.py::test_a_valid_params_file_reaches_the_notebook_and_set_"
+              "wins",)),
+    Mutation("scenario-always-judged", "paper_scenario had no test",
+             "formation_lib/studies/paper_scenario.py",
+             'row["judged"] = not diffs', 'row["judged"] = True',
+             ("tests/test_paper_scenario.py::test_claims_report_judges_only_the_papers_scenario",)),
+    Mutation("scenario-title-drops-as", "the scenario titles were unchecked",
+             "formation_lib/studies/paper_scenario.py",
+             'return f"as {number}: {caption}\\n{what}" if number',
+             'return f"{number}: {caption}\\n{what}" if number',
+             ("tests/test_paper_scenario.py::test_figure_titles_carry_the_paper_number_and_what_"
+              "differs",)),
+    Mutation("envelope-check-numpy", "test_bad_inputs restated envelope.py's formula",
+             "formation_lib/sim/simulate.py",
+             "if d2.max() > envelope.position_error**2:",
+             "if d2.max() > (10.0 * envelope.position_error)**2:",
+             ("tests/test_bad_inputs.py::test_envelope_stops_a_run_at_the_first_step_past_its_"
+              "bound[numpy]",)),
+    Mutation("envelope-check-numba", "test_bad_inputs restated envelope.py's formula",
+             "formation_lib/sim/simulate.py",
+             "compiled.error_bound = spec.envelope.position_error",
+             "compiled.error_bound = 10.0 * spec.envelope.position_error",
+             ("tests/test_bad_inputs.py::test_envelope_stops_a_run_at_the_first_step_past_its_"
+              "bound[numba]",)),
+    Mutation("pdc-model-A12-scaled", "test_pdc.py:74 tested sympy only",
+             "formation_lib/control/pdc.py",
+             "A[..., 0, 1], A[..., 1, 0], A[..., 1, 2] = w, -w, s",
+             "A[..., 0, 1], A[..., 1, 0], A[..., 1, 2] = w, -w, 1.01 * s",
+             ("tests/test_pdc.py::test_pdc_model_is_eq11_under_feedforward_plus_feedback",
+              "tests/test_pdc.py::test_literal_substitution_of_eq12_into_eq11")),
+    Mutation("memory-ignores-rlimit", "a bare MemoryError under ulimit -v",
+             "formation_lib/sim/memory.py",
+             "(system_available(), cgroup_headroom(), address_space_headroom())",
+             "(system_available(), cgroup_headroom())",
+             ("tests/test_bad_inputs.py::test_memory_refusal_honours_rlimit_as",)),
+    Mutation("memory-ignores-cgroup", "the estimate ignored the cgroup's memory.max",
+             "formation_lib/sim/memory.py",
+             "(system_available(), cgroup_headroom(), address_space_headroom())",
+             "(system_available(), address_space_headroom())",
+             ("tests/test_bad_inputs.py::test_memory_refusal_honours_the_cgroup_limit",)),
+    Mutation("lowered-rate-silent", "alpha=100 came back at 0.217 without a warning",
+             "formation_lib/control/adaptive.py",
+             "    if status.lowered:\n", "    if False:  # MUTATION\n",
+             ("tests/test_certification.py::test_a_lowered_decay_rate_warns_and_the_status_says_"
+              "so",)),
+    Mutation("design-long-repr", "print() wrote ~60 block margins on one line",
+             "formation_lib/control/pdc.py",
+             "@dataclass(frozen=True, eq=False, repr=False)  # repr: _LevelSet.summary",
+             "@dataclass(frozen=True, eq=False)",
+             ("tests/test_certification.py::test_designs_and_controllers_print_a_short_summary",)),
+    Mutation("batch-kernels-unrecorded", "test_batch_faults checked 'no kernel' against []",
+             "tests/test_batch_faults.py",
+             "        while self.proc.poll() is None and time.monotonic() < deadline:\n"
+             "            self.poll_children()\n",
+             "        while self.proc.poll() is None and time.monotonic() < deadline:\n"
+             "            pass  # MUTATION: the old finish(), kernels not recorded\n",
+             ("tests/test_batch_faults.py::test_failure_during_publication_rolls_back",),
+             slow=True),
+    Mutation("install-as-root", "the read-only install test ran as root (chmod does not bind)",
+             "tests/test_architecture.py",
+             "    if os.getuid() != 0:\n        return argv\n",
+             "    if True:  # MUTATION: no privilege drop\n        return argv\n",
+             ("tests/test_architecture.py::test_installed_read_only_outside_the_repository",),
+             slow=True),
+    Mutation("run-command-pdc-mu", "run-command metrics compared 1-3 fields",
+             "formation_lib/studies/experiments.py",
+             "alpha_1_per_s=d.alpha, mu_m_per_s=d.mu,",
+             "alpha_1_per_s=d.alpha, mu_m_per_s=None,",
+             ("tests/test_run_command.py::test_run_command_runs_a_scenario_into_its_folder_and_"
+              "touches_nothing[pdc_design]",), slow=True),
+]
+
+def _copy_checkout(dest: Path) -> None:
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT,
+                           check=True, capture_output=True, text=True).stdout.splitlines()
+    for rel in files:
+        src = ROOT / rel
+        if src.is_file():
+            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / rel)
+
+
+def _mutation_second_row_too(m: Mutation, text: str) -> str:
+    if m.name == "table-loses-an-entry-point":  # both tracking_metrics rows must go
+        return text.replace("lambda: fl.tracking_metrics(sim(t_final=0.002), band_floor=-1.0)",
+                            "lambda: fl.simulate(circle(), t_final=0.002, band_floor=-1.0)")
+    return text
+
+
+def run(mutations: list[Mutation]) -> int:
+    bad = 0
+    with tempfile.TemporaryDirectory(prefix="formation_lib-mutations-") as tmp:
+        copy = Path(tmp)
+        _copy_checkout(copy)
+        for m in mutations:
+            target = copy / m.path
+            original = target.read_text()
+            if original.count(m.old) != 1:
+                print(f"[{m.name}] ERROR: the text to mutate occurs {original.count(m.old)} "
+                      f"times in {m.path}")
+                bad += 1
+                continue
+            target.write_text(_mutation_second_row_too(m, original.replace(m.old, m.new)))
+            env = {**os.environ, "MPLBACKEND": "Agg", **m.env}
+            started = time.perf_counter()
+            try:
+                out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p",
+                                      "no:cacheprovider", "-x", *m.tests], cwd=copy, env=env,
+                                     capture_output=True, text=True, timeout=1800)
+            finally:
+                target.write_text(original)
+            took = time.perf_counter() - started
+            last = (out.stdout.strip().splitlines() or [""])[-1]
+            if out.returncode == 1:  # tests ran and failed
+                print(f"[{m.name}] killed ({took:.0f} s): {last}")
+            else:
+                bad += 1
+                print(f"[{m.name}] SURVIVED (exit {out.returncode}, {took:.0f} s): {last}\n"
+                      f"  finding: {m.finding}\n{out.stdout[-2000:]}")
+    return 1 if bad else 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--all", action="store_true", help="include the slow mutations")
+    parser.add_argument("--only", nargs="+", metavar="NAME")
+    parser.add_argument("--list", action="store_true")
+    args = parser.parse_args(argv)
+    if args.list:
+        for m in MUTATIONS:
+            print(f"{m.name:32s} {'slow ' if m.slow else ''}{m.finding}")
+        return 0
+    chosen = [m for m in MUTATIONS if (args.only is None and (args.all or not m.slow))
+              or (args.only is not None and m.name in args.only)]
+    if args.only and len(chosen) != len(args.only):
+        parser.error(f"unknown mutation among {args.only}; see --list")
+    return run(chosen)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
