@@ -31,7 +31,12 @@ def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 
 
 def _num(x):
-    return float(x) if isinstance(x, str) else x  # write_metrics stores inf/nan as strings
+    if isinstance(x, str):  # write_metrics stores inf/nan as strings; other strings are text
+        try:
+            return float(x)
+        except ValueError:
+            return x
+    return x
 
 
 def _same_metrics(stored: dict, direct: dict, keys=None) -> None:
