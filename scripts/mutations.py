@@ -10,7 +10,8 @@ exit status 1.
     python scripts/mutations.py            # the quick ones (about 5 min on a loaded machine)
     python scripts/mutations.py --all      # also the notebook / install / batch ones (slow)
     python scripts/mutations.py --list
-    python scripts/mutations.py --only cluster-in-process envelope-check
+    python scripts/mutations.py --only cluster-in-process envelope-check-numpy
+    python scripts/mutations.py --control ...  # each test first passes unmutated
 """
 
 from __future__ import annotations
@@ -161,6 +162,24 @@ def _copy_checkout(dest: Path) -> None:
         if src.is_file():
             (dest / rel).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src, dest / rel)
+    # a repository of its own: tests that snapshot git status (run command) need one, and a
+    # mutation then shows as a change of a tracked file, as it would in the checkout
+    env = {**os.environ, "GIT_AUTHOR_NAME": "mutations", "GIT_AUTHOR_EMAIL": "m@localhost",
+           "GIT_COMMITTER_NAME": "mutations", "GIT_COMMITTER_EMAIL": "m@localhost"}
+    for cmd in (["init", "-q"], ["add", "-A"], ["commit", "-q", "-m", "copy"]):
+        subprocess.run(["git", *cmd], cwd=dest, check=True, env=env, capture_output=True)
+
+
+def _pytest(copy: Path, m: Mutation, env: dict) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-x",
+                           *m.tests], cwd=copy, env=env, capture_output=True, text=True,
+                          timeout=1800)
+
+
+def _reason(out: subprocess.CompletedProcess) -> str:
+    """The first assertion or error line of a failed run (why the test failed)."""
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("E   ")]
+    return lines[0][4:].strip()[:160] if lines else ""
 
 
 def _mutation_second_row_too(m: Mutation, text: str) -> str:
@@ -170,7 +189,7 @@ def _mutation_second_row_too(m: Mutation, text: str) -> str:
     return text
 
 
-def run(mutations: list[Mutation]) -> int:
+def run(mutations: list[Mutation], control: bool = False) -> int:
     bad = 0
     with tempfile.TemporaryDirectory(prefix="formation_lib-mutations-") as tmp:
         copy = Path(tmp)
@@ -183,19 +202,23 @@ def run(mutations: list[Mutation]) -> int:
                       f"times in {m.path}")
                 bad += 1
                 continue
+            if control:  # the tests must pass unmutated, else a failure proves nothing
+                base = _pytest(copy, m, {**os.environ, "MPLBACKEND": "Agg"})
+                if base.returncode != 0:
+                    bad += 1
+                    print(f"[{m.name}] CONTROL FAILED (unmutated): {_reason(base)}")
+                    continue
             target.write_text(_mutation_second_row_too(m, original.replace(m.old, m.new)))
             env = {**os.environ, "MPLBACKEND": "Agg", **m.env}
             started = time.perf_counter()
             try:
-                out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p",
-                                      "no:cacheprovider", "-x", *m.tests], cwd=copy, env=env,
-                                     capture_output=True, text=True, timeout=1800)
+                out = _pytest(copy, m, env)
             finally:
                 target.write_text(original)
             took = time.perf_counter() - started
             last = (out.stdout.strip().splitlines() or [""])[-1]
             if out.returncode == 1:  # tests ran and failed
-                print(f"[{m.name}] killed ({took:.0f} s): {last}")
+                print(f"[{m.name}] killed ({took:.0f} s): {last}\n  because: {_reason(out)}")
             else:
                 bad += 1
                 print(f"[{m.name}] SURVIVED (exit {out.returncode}, {took:.0f} s): {last}\n"
@@ -208,6 +231,8 @@ def main(argv=None) -> int:
     parser.add_argument("--all", action="store_true", help="include the slow mutations")
     parser.add_argument("--only", nargs="+", metavar="NAME")
     parser.add_argument("--list", action="store_true")
+    parser.add_argument("--control", action="store_true",
+                        help="first run each mutation's tests unmutated (they must pass)")
     args = parser.parse_args(argv)
     if args.list:
         for m in MUTATIONS:
@@ -217,7 +242,7 @@ def main(argv=None) -> int:
               or (args.only is not None and m.name in args.only)]
     if args.only and len(chosen) != len(args.only):
         parser.error(f"unknown mutation among {args.only}; see --list")
-    return run(chosen)
+    return run(chosen, control=args.control)
 
 
 if __name__ == "__main__":
