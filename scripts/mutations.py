@@ -148,8 +148,8 @@ MUTATIONS = [
              slow=True),
     Mutation("run-command-pdc-mu", "run-command metrics compared 1-3 fields",
              "formation_lib/studies/experiments.py",
-             "alpha_1_per_s=d.alpha, mu_m_per_s=d.mu,",
-             "alpha_1_per_s=d.alpha, mu_m_per_s=None,",
+             "solver_version=d.solver_version, status=d.status,",
+             "solver_version=d.solver_version, status='mutated',",
              ("tests/test_run_command.py::test_run_command_runs_a_scenario_into_its_folder_and_"
               "touches_nothing[pdc_design]",), slow=True),
 ]
@@ -171,6 +171,9 @@ def _copy_checkout(dest: Path) -> None:
 
 
 def _pytest(copy: Path, m: Mutation, env: dict) -> subprocess.CompletedProcess:
+    # subprocesses (notebook kernels, the CLI) must import the copy too, not the editable install
+    env = {**env, "PYTHONPATH": os.pathsep.join(filter(None, [str(copy),
+                                                               env.get("PYTHONPATH", "")]))}
     return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-x",
                            *m.tests], cwd=copy, env=env, capture_output=True, text=True,
                           timeout=1800)
