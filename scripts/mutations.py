@@ -63,7 +63,7 @@ MUTATIONS = [
              "def test_body_velocity_and_wheel_speeds_are_inverse_renamed(",
              ("tests/test_errata.py::test_erratum_names_an_existing_test",)),
     Mutation("cluster-in-process", "test_sweep: an in-process loop passed both cluster tests",
-             "formation_lib/studies/sweep.py",
+             "formation_lib/studies/sweep/runners.py",
              "    own = None\n    if client is None:\n        own = client = Client(",
              "    for index in todo:  # MUTATION: the chunks run here, not on the workers\n"
              "        arrived(index, run_chunk(task(index)))\n"

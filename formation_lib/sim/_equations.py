@@ -237,7 +237,7 @@ def trig(x, poly):
 
 @jit
 def wrap(a):
-    """``a`` wrapped to (-pi, pi], as :func:`formation_lib.control.errors.wrap_angle`."""
+    """``a`` wrapped to (-pi, pi], as :func:`formation_lib.robot.posture.wrap_angle`."""
     out = math.pi - (math.pi - a) % (2.0 * math.pi)
     if out <= -math.pi:
         out += 2.0 * math.pi
@@ -422,7 +422,7 @@ def posture_error(s, rf, need_angle, poly):
     """Posture error (eq. 10) and cos/sin of e_theta and of the robot heading.
 
     cos and sin of e_theta = theta_r - theta come by the addition formulas (no extra trig);
-    e_theta itself, in (-pi, pi] like errors.wrap_angle, only when ``need_angle``.
+    e_theta itself, in (-pi, pi] like ``posture.wrap_angle``, only when ``need_angle``.
     """
     sn, c = trig(s[TH], poly)
     dxr, dyr = rf[0] - s[X], rf[1] - s[Y]
