@@ -67,10 +67,10 @@ def compiled(mod):
     restored (a lock keeps other threads of this module out; another thread compiling an
     unrelated numba function at that instant would see them too, which is harmless: they
     change inlining and vector widths, never the result of an IEEE operation). Later compiles
-    of the kernel, for other argument types, are disabled: :func:`~formation_lib.sim.engine.run` always passes the types
-    compiled here. A load from the disk cache compiles nothing, so the options do not matter
-    there (numba's cache is keyed by the CPU and its features, so a cache made on another CPU
-    is not loaded).
+    of the kernel, for other argument types, are disabled:
+    :func:`~formation_lib.sim.engine.run` always passes the types compiled here. A load from
+    the disk cache compiles nothing, so the options do not matter there (numba's cache is
+    keyed by the CPU and its features, so a cache made on another CPU is not loaded).
     """
     if _COMPILED:
         return _COMPILED["kernel"]
