@@ -233,6 +233,10 @@ NOT_IN_THE_TABLE = {
     "SimulationMetrics": "a result type", "SimulationResult": "a result type",
     "ParametricCurve": "a non-callable path is a bare TypeError (no refusal by name yet)",
     "formation_metrics": "a single-robot result is accepted (no refusal by name yet)",
+    "PAPER": "a constant (the paper's numbers), takes no input",
+    "SCENARIO": "a constant (this project's scenario choices), takes no input",
+    "run": "takes a validated RunSpec; any other object is a bare AttributeError (no refusal "
+           "by name yet)",
 }
 
 

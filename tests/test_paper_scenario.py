@@ -48,16 +48,20 @@ def test_scenario_line_says_whether_the_claims_are_judged():
 def test_figure_titles_carry_the_paper_number_and_what_differs(claims_key):
     params = dict(PAPER_SCENARIO[claims_key])
     for key, number in FIGURE_NUMBERS[claims_key].items():
-        assert figure_title(claims_key, key, "caption", params) == f"{number}: caption"
-        other = figure_title(claims_key, key, "caption", dict(params, t_final=20.0))
+        title = figure_title(claims_key, key=key, caption="caption", parameters=params)
+        assert title == f"{number}: caption"
+        other = figure_title(claims_key, key=key, caption="caption",
+                             parameters=dict(params, t_final=20.0))
         # not the paper's figure: "as Fig. N", the difference on its own line
         assert other == f"as {number}: caption\n[t_final = 20 s]"
-    assert figure_title(claims_key, "unknown", "caption", params) == "caption"
+    unknown = figure_title(claims_key, key="unknown", caption="caption", parameters=params)
+    assert unknown == "caption"
 
 
 def _report(tmp_path, parameters):
     result = experiments.single_robot_run((0.0, -0.5, 0.0), t_final=2.0, controller="kanayama")
-    text = claims_report(result, "single_initial_error", "r", parameters, tmp_path)
+    text = claims_report(result, "single_initial_error", run_name="r", parameters=parameters,
+                         output_dir=tmp_path)
     return text, json.loads((tmp_path / "metrics" / "r.json").read_text())
 
 
@@ -80,4 +84,4 @@ def test_claims_report_judges_only_the_papers_scenario(tmp_path):
         "controller": {"given": "kanayama", "paper": "pdc"}}}
     assert all(row["judged"] is False and row["holds"] is None for row in other["claims"])
     with pytest.raises(ValueError, match=r"claims_key must be one of .*got 'nope'"):
-        claims_report(None, "nope", "r", PAPER, tmp_path)
+        claims_report(None, "nope", run_name="r", parameters=PAPER, output_dir=tmp_path)
