@@ -323,7 +323,11 @@ def certified_design(spec: PdcSpec | KanayamaLmiSpec, initial_error=None,
                                      for row in arr.reshape(-1, 3)))
     for region in candidate_regions(spec.region, velocities):
         input_bound(region, spec.robot, spec.wheel_limit, spec.mu)  # a named ValueError
-    design, note = _certified(spec, _points(arr), all_points, velocities)
+    # the cache key without ``slowest`` (where the run is slowest, for messages only): the same
+    # scenario resolved for another run length is the same design, and a search that failed
+    # (not cached as a design) is not repeated
+    key = None if velocities is None else VelocityRange(velocities.v_r, velocities.w_r)
+    design, note = _certified(spec, _points(arr), all_points, key)
     status = design.certification(np.asarray(all_points).reshape(-1, 3) if all_points else None,
                                   alpha_requested=_requested_alpha(spec), note=note)
     if not all_points:
