@@ -397,19 +397,20 @@ class LmiProblem:
                 seen.append(b.family)
         return tuple(seen)
 
-    def _solve_raw(self, alpha: float, feasibility: bool = False) -> tuple[str, str, float]:
+    def _solve_raw(self, alpha: float, feasibility: bool = False, fallback: bool = True
+                   ) -> tuple[str, str, float]:
         """Solve once; returns (status, solver used, wall time [s]).
 
         The fallback solver is tried when the first raises ``cvxpy.SolverError`` or returns
         anything but ``optimal``; if neither succeeds the first solver's status is returned.
         The bisection (``feasibility=True``) uses the first solver only: a failure there just
         means "not certified at this rate", and the slow first-order fallback at every point
-        near the boundary would cost seconds.
+        near the boundary would cost seconds. ``fallback=False``: the first solver only.
         """
         self._alpha.value = float(alpha)
         problem = self._feasibility if feasibility else self._problem
         names = [self.solver]
-        if not feasibility and self.fallback_solver not in (None, self.solver):
+        if fallback and not feasibility and self.fallback_solver not in (None, self.solver):
             names.append(self.fallback_solver)
         first = None
         for name in names:
@@ -440,7 +441,10 @@ class LmiProblem:
         :class:`LmiInfeasibleError` when ``lo`` itself is infeasible.
         """
         if not self.is_feasible(lo):
-            status, used, _ = self._solve_raw(lo)
+            # the objective problem's status from the first solver, as diagnosed before; its
+            # fallback (SCS to 1e-9) spent ~15 s of 50,000 iterations on a set that is empty,
+            # and the error is raised whatever it says
+            status, used, _ = self._solve_raw(lo, fallback=False)
             message, culprits = self._diagnosis(lo, status, used)
             raise LmiInfeasibleError(f"LMIs infeasible already at alpha = {lo} 1/s: {message}",
                                      family=", ".join(culprits) or "stability (18)",
