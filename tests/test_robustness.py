@@ -93,7 +93,7 @@ def test_zoh_converges_to_continuous_control_at_first_order():
     # stage: the trajectories differ by O(Ts), and control_period = dt is no exception (a
     # difference of order 1e-4 m, far above round-off). Halving Ts must halve the difference.
     dt = 5e-4
-    base = simulate(circle(), t_final=2.0, dt=dt, initial_error=E0, engine="numpy")
+    base = simulate(circle(), t_final=2.0, dt=dt, initial_error=E0)
     gaps = []
     for k in (1, 2, 4):
         res = simulate(circle(), t_final=2.0, dt=dt, initial_error=E0, control_period=k * dt)
@@ -222,7 +222,7 @@ def test_mismatch_sample_and_corners():
 
 
 SMALL = dict(controllers=("kanayama",), n_sample=2, sweep_points=2, noise_levels=(0.0, 0.2),
-             control_periods=(0.05,), t_final=2.0, dt=2e-3, seed=11, engine="numpy")
+             control_periods=(0.05,), t_final=2.0, dt=2e-3, seed=11, engine="auto")
 
 
 def test_study_is_reproducible_from_its_seed():
@@ -263,7 +263,7 @@ def test_the_lightest_plant_diverges_at_50_ms_and_is_reported_not_raised():
     # while the heaviest corner (ratio 0.70-0.77, spectral radius ~0.5) stays finite
     study = robustness_study(controllers=("kanayama",), n_sample=0, sweep_points=0,
                              corners=False, noise_levels=(0.0,), control_periods=(0.05,),
-                             extra_plants=[[1.1] * 6], t_final=4.0, dt=2e-3, engine="numpy")
+                             extra_plants=[[1.1] * 6], t_final=4.0, dt=2e-3)
     light, heavy = study.select("kanayama", "combined")
     assert "lightest" in light.label and light.status == "diverged"
     # stopped by the physical envelope (issue 10) long before the state overflows
