@@ -78,8 +78,10 @@ ATOL_CHANGE = 1e-7
 @pytest.mark.parametrize("name", sorted(REFERENCES))
 def test_references_match_numpy(name):
     ref = REFERENCES[name]()
-    # a 0.5 m, 0.4 rad error drives the wheels into the 15 rad/s limit in the first 0.2 s
-    a, b = _both(ref, t_final=1.5, initial_error=(0.3, -0.5, 0.4))
+    # a 0.5 m, 0.4 rad error drives the wheels into the 15 rad/s limit in the first 0.2 s; 0.6 s
+    # covers that and 0.4 s after it (a wrong term shows at 1e-3 within 0.1 s, far above ATOL),
+    # the formation change its whole 1 s from t = 0.5 s
+    a, b = _both(ref, t_final=1.5 if name == "change" else 0.6, initial_error=(0.3, -0.5, 0.4))
     assert a.saturated.any()
     _assert_same(a, b, atol=ATOL_CHANGE if name == "change" else ATOL)
 
@@ -88,7 +90,8 @@ def test_references_match_numpy(name):
 @pytest.mark.parametrize("wheel_limit", [15.0, None])
 def test_dynamics_and_limit_match_numpy(dynamics, wheel_limit):
     ref = StackedReference(circle(), _formation("rigid"))
-    a, b = _both(ref, t_final=1.0, initial_error=(0.2, -0.6, 0.5), dynamics=dynamics,
+    # 0.5 s: the 0.6 m, 0.5 rad error saturates the wheels within the first 0.2 s
+    a, b = _both(ref, t_final=0.5, initial_error=(0.2, -0.6, 0.5), dynamics=dynamics,
                  wheel_limit=wheel_limit)
     assert a.saturated.any() == (wheel_limit is not None)
     _assert_same(a, b)
@@ -114,12 +117,12 @@ def test_record_every_matches_numpy(every):
 
 def test_pdc_controllers_match_numpy(rng):
     pdc = make_controller("pdc")
-    a, b = _both(_formation("offset"), pdc, t_final=1.5, initial_error=(0.1, -0.5, 0.3))
+    a, b = _both(_formation("offset"), pdc, t_final=0.6, initial_error=(0.1, -0.5, 0.3))
     _assert_same(a, b)
     # the literal law's rule gains need no LMI solve to be exercised: any F of the right shape
     rules = literal_rules(LiteralSpec())
     literal = LiteralPdcController(rules, 0.5 * rng.standard_normal((rules.n_rules, 3, 3)))
-    a, b = _both(circle(), literal, t_final=1.5, initial_error=(0.1, -0.5, 0.3))
+    a, b = _both(circle(), literal, t_final=0.6, initial_error=(0.1, -0.5, 0.3))
     _assert_same(a, b)
 
 
@@ -156,7 +159,8 @@ def test_kanayama_gain_arrays_are_checked():
 def test_metrics_mode_equals_tracking_metrics():
     ref = StackedReference(circle(), _formation("offset"))
     e0 = np.array([[0.0, -0.5, 0.0], [0.3, 0.2, 0.1], [0.0, 0.0, 0.0], [-0.2, 0.4, -0.3]])
-    kw = dict(t_final=6.0, initial_error=e0, record_every=3)
+    # 3.5 s: robot0 settles at 2.76 s (measured), inside the run, so its settling time is finite
+    kw = dict(t_final=3.5, initial_error=e0, record_every=3)
     full = simulate(ref, engine="numba", **kw)
     fast = simulate(ref, engine="numba", record="metrics", **kw)
     ref_metrics = simulate(ref, engine="numpy", record="metrics", **kw)
@@ -166,7 +170,7 @@ def test_metrics_mode_equals_tracking_metrics():
     # the settling time must be finite for some robots and t_0 for the one on its reference,
     # so both branches of the definition are exercised
     assert fast.names == ("robot0", "leader", "F1", "F2")
-    assert 0.0 < got["robot0"]["settling_time_s"] < 6.0
+    assert 0.0 < got["robot0"]["settling_time_s"] < 3.5
     assert got["F1"]["settling_time_s"] == 0.0
     for name in expected:
         for key, value in expected[name].items():
