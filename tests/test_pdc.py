@@ -370,6 +370,7 @@ def verdict():
     return literal_verdict(LiteralSpec())
 
 
+@pytest.mark.xdist_group("pdc[literal]")  # its own work unit: ~18 s of solves (conftest.py)
 def test_literal_reading_verdict(verdict):
     spec = verdict.spec
     assert verdict.n_rules == 32

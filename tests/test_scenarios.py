@@ -173,8 +173,13 @@ SWEEP = dict(deadline=None, database=None,
              suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 
+# the Kanayama-LMI sweeps (a gain-grid search per scenario, ~40 s of the module's ~70) are
+# their own xdist work unit (tests/conftest.py), so the module is not one long tail
+LMI_UNIT = pytest.mark.xdist_group("scenarios[kanayama-lmi]")
+
+
 @pytest.mark.parametrize(("name", "examples"), [("kanayama", 12), ("pdc", 7),
-                                                ("kanayama-lmi", 2)])
+                                                pytest.param("kanayama-lmi", 2, marks=LMI_UNIT)])
 def test_single_robot_sweep(name, examples, tmp_path):
     @seed(SEED)
     @settings(max_examples=examples, **SWEEP)
@@ -186,7 +191,7 @@ def test_single_robot_sweep(name, examples, tmp_path):
 
 
 @pytest.mark.parametrize(("name", "examples"), [("kanayama", 5), ("pdc", 4),
-                                                ("kanayama-lmi", 1)])
+                                                pytest.param("kanayama-lmi", 1, marks=LMI_UNIT)])
 def test_formation_sweep(name, examples, tmp_path):
     @seed(SEED)
     @settings(max_examples=examples, **SWEEP)
