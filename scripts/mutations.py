@@ -106,6 +106,18 @@ MUTATIONS = [
              "compiled.error_bound = 10.0 * spec.envelope.position_error",
              ("tests/test_bad_inputs.py::test_envelope_stops_a_run_at_the_first_step_past_its_"
               "bound[numba]",)),
+    Mutation("engine-plant-coupling-sign", "test_engine's comparisons shortened to 0.5-0.6 s "
+             "(issue 20 item 6): a wrong term of the numpy plant must still show",
+             "formation_lib/robot/dynamics.py",
+             "(m11 * rhs_r - m12 * rhs_l) / det", "(m11 * rhs_r + m12 * rhs_l) / det",
+             ("tests/test_engine.py::test_dynamics_and_limit_match_numpy[15.0-True]",
+              "tests/test_engine.py::test_references_match_numpy[circle]")),
+    Mutation("decay-search-blames-stability", "max_alpha's diagnosis solves the first solver "
+             "only now (issue 20 item 6): it must still name the bound",
+             "formation_lib/control/lmi.py",
+             'family=", ".join(culprits) or "stability (18)",', 'family="stability (18)",',
+             ("tests/test_pdc.py::test_decay_rate_search_names_the_bound_that_makes_it_"
+              "infeasible",)),
     Mutation("pdc-model-A12-scaled", "test_pdc.py:74 tested sympy only",
              "formation_lib/control/pdc.py",
              "A[..., 0, 1], A[..., 1, 0], A[..., 1, 2] = w, -w, s",
