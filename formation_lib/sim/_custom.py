@@ -539,8 +539,7 @@ def _no_fuzzy():
         from numba import njit
 
         @njit(nogil=True)
-        def fuzzy_step_block(a, dt, moving, final, law, n_rules, rules, prem, pl, md, pd,
-                             limit, dyn):
+        def fuzzy_step_block(a, dt, moving, law, pl, md, pd, limit, dyn, z, t):
             return None
 
         _POLY["nofuzzy"] = fuzzy_step_block

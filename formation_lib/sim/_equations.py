@@ -227,11 +227,11 @@ def atan2_poly(y, x):
     ay, ax = abs(y), abs(x)
     big, small = max(ay, ax), min(ay, ax)
     t = small / big if big > 0.0 else 0.0  # in [0, 1]
-    r1 = (2.0 * t - 1.0) / (2.0 + t)
-    r2 = (t - 1.0) / (t + 1.0)
     mid = t >= 0.4375
     hi_range = t >= 0.6875
-    u = (r2 if hi_range else r1) if mid else t
+    # (t - 1) / (t + 1) above 11/16, (2t - 1) / (2 + t) below: one division of the selected
+    u = ((t - 1.0 if hi_range else 2.0 * t - 1.0) / (t + 1.0 if hi_range else 2.0 + t)
+         if mid else t)
     z = u * u
     w = z * z
     s1 = z * (_AT[0] + w * (_AT[2] + w * (_AT[4] + w * (_AT[6] + w * (_AT[8] + w * _AT[10])))))
@@ -449,7 +449,7 @@ def posture_error(s, rf, need_angle, poly):
     ex = c * dxr + sn * dyr
     ey = -sn * dxr + c * dyr
     ce, se = rf[2] * c + rf[3] * sn, rf[3] * c - rf[2] * sn
-    eth = math.atan2(se, ce) if need_angle else 0.0
+    eth = (atan2_poly(se, ce) if poly else math.atan2(se, ce)) if need_angle else 0.0
     return ex, ey, eth, ce, se, c, sn
 
 
@@ -459,9 +459,25 @@ def kanayama(ex, ey, ce, se, vr, wr, g):
     return vr * ce + g[0] * ex, wr + vr * (g[1] * ey + g[2] * se)
 
 
-@jit
 def fuzzy(kind, ex, ey, eth, ce, se, vr, wr, z):
-    """(v_d, w_d) of a fuzzy law: PDC (``kind`` 1, eq. 12) or paper-literal (2).
+    """(v_d, w_d) of a fuzzy law (PDC, ``kind`` 1, eq. 12; paper-literal, 2): the scalar
+    kernel's :func:`fuzzy_rules` for its 9 tables, the vectorised kernel's
+    :func:`fuzzy_tree` for its 7 (decided by type at compile time)."""
+
+
+@overload(fuzzy, jit_options={"cache": True})
+def _fuzzy(kind, ex, ey, eth, ce, se, vr, wr, z):
+    if isinstance(z, types.BaseTuple) and len(z) == 7:
+        return lambda kind, ex, ey, eth, ce, se, vr, wr, z: fuzzy_tree(kind, ex, ey, eth, ce,
+                                                                       se, vr, wr, z)
+    return lambda kind, ex, ey, eth, ce, se, vr, wr, z: fuzzy_rules(kind, ex, ey, eth, ce, se,
+                                                                    vr, wr, z)
+
+
+@jit
+def fuzzy_rules(kind, ex, ey, eth, ce, se, vr, wr, z):
+    """(v_d, w_d) of a fuzzy law: PDC (``kind`` 1, eq. 12) or paper-literal (2), the scalar
+    kernel's form (loops over the premises and the rules).
 
     ``z``: its tables as addresses and sizes, (lo, hi, varying, bits, F, scratch for the
     premise weights, n_premises, n_rules, F rows). Memberships are the clipped products of
@@ -474,12 +490,7 @@ def fuzzy(kind, ex, ey, eth, ce, se, vr, wr, z):
     else:
         zs = (ex, ey, math.sin(eth), ey * ey, vr * sinc(eth))
     for k in range(p):
-        zk = zs[k]
-        if load(var, k) != 0.0:
-            lk = load(lo, k)
-            store(up, k, min(max((zk - lk) / (load(hi, k) - lk), 0.0), 1.0))
-        else:
-            store(up, k, 1.0)
+        store(up, k, membership(zs[k], load(lo, k), load(hi, k), load(var, k)))
     u0 = u1 = u2 = 0.0
     for m in range(n_rules):
         h = 1.0
@@ -493,6 +504,116 @@ def fuzzy(kind, ex, ey, eth, ce, se, vr, wr, z):
         if kind == 2:
             u2 += h * (load(F, q + 6) * ex + load(F, q + 7) * ey + load(F, q + 8) * eth)
     if kind == 1:
+        return vr * ce - u0, wr - u1
+    return vr * ce + -u0 * ex, wr + vr * (-u1 * ey + -u2 * se)
+
+
+# The vectorised kernel's blend: no loop, so that the lane loop around it stays one straight
+# body. The rules are in itertools.product order over the varying premises (SectorRules: the
+# first the most significant bit, "1 - u" before "u"), so a depth-first walk of their two
+# factors visits them in table order, and rule m's weight is the product of the factors on its
+# path, left to right: the scalar loop's products, each prefix computed once, and its sum order.
+# The walk's depth is a constant of each inlined copy (``z``'s last member): the number of
+# varying premises, or more, the premises past them not varying (u = 1: "1 - u" weighs their
+# zero rows 0, "u" leaves the products unchanged).
+
+
+@jit
+def _rule(acc, h, m, e, F, kind):
+    """The sums with rule m's share added: h (F_m e) for each output (F_m's rows of 3)."""
+    F, w = F[0], F[1] + 9 * m  # the table's address and rule m's offset in it
+    ex, ey, eth = e
+    return (acc[0] + h * (load(F, w) * ex + load(F, w + 1) * ey + load(F, w + 2) * eth),
+            acc[1] + h * (load(F, w + 3) * ex + load(F, w + 4) * ey + load(F, w + 5) * eth),
+            acc[2] + h * (load(F, w + 6) * ex + load(F, w + 7) * ey + load(F, w + 8) * eth)
+            if kind == 2 else 0.0)
+
+
+@jit
+def _rules(acc, lo, hi, m, e, F, kind):
+    """The two rules 2m (weight ``lo``) and 2m + 1 (``hi``) of the last premise."""
+    return _rule(_rule(acc, lo, 2 * m, e, F, kind), hi, 2 * m + 1, e, F, kind)
+
+
+@jit
+def _rules4(acc, h, u, m, e, F, kind, depth):
+    return _rules(acc, h * (1.0 - u[4]), h * u[4], m, e, F, kind)
+
+
+@jit
+def _rules3(acc, h, u, m, e, F, kind, depth):
+    lo, hi = h * (1.0 - u[3]), h * u[3]
+    if depth > 4:
+        return _rules4(_rules4(acc, lo, u, 2 * m, e, F, kind, depth), hi, u, 2 * m + 1, e, F,
+                       kind, depth)
+    return _rules(acc, lo, hi, m, e, F, kind)
+
+
+@jit
+def _rules2(acc, h, u, m, e, F, kind, depth):
+    lo, hi = h * (1.0 - u[2]), h * u[2]
+    if depth > 3:
+        return _rules3(_rules3(acc, lo, u, 2 * m, e, F, kind, depth), hi, u, 2 * m + 1, e, F,
+                       kind, depth)
+    return _rules(acc, lo, hi, m, e, F, kind)
+
+
+@jit
+def _rules1(acc, h, u, m, e, F, kind, depth):
+    lo, hi = h * (1.0 - u[1]), h * u[1]
+    if depth > 2:
+        return _rules2(_rules2(acc, lo, u, 2 * m, e, F, kind, depth), hi, u, 2 * m + 1, e, F,
+                       kind, depth)
+    return _rules(acc, lo, hi, m, e, F, kind)
+
+
+@jit
+def membership(zk, lo, hi, varies):
+    """A premise's membership at zk, its box [lo, hi] (SectorRules: clipped to [0, 1]; 1 if
+    it does not vary)."""
+    u = min(max((zk - lo) / (hi - lo), 0.0), 1.0)
+    return u if varies != 0.0 else 1.0
+
+
+@jit
+def _pick(zs, c):
+    """zs[c] for a float c in 0..4 (the same for every lane: selects, no indexing)."""
+    return (zs[0] if c == 0.0 else zs[1] if c == 1.0 else zs[2] if c == 2.0 else
+            zs[3] if c == 3.0 else zs[4])
+
+
+@jit
+def _level_u(zs, tab, lo, hi, var, col, k):
+    """The membership of the walk's premise k (the tables at offsets of ``tab``)."""
+    return membership(_pick(zs, load(tab, col + k)), load(tab, lo + k), load(tab, hi + k),
+                      load(tab, var + k))
+
+
+@jit
+def fuzzy_tree(kind, ex, ey, eth, ce, se, vr, wr, z):
+    """:func:`fuzzy_rules` branch-free, with the polynomial sine: ``z`` = (address, and the
+    offsets there of lo, hi, varying, premise, F; the walk's depth): the premise boxes in walk
+    order (the varying premises first; column k is the law's premise ``premise[k]``), F with 9
+    columns and a row per path of the walk (zeros where a premise past the varying ones is
+    "1 - u"). One address, so that the vectoriser sees the tables and the lanes' rows at known
+    distances (no runtime alias checks: with them the paper-literal loop was not vectorised).
+    The same numbers as the rule loop (but for the sign of a zero sum where a premise does not
+    vary)."""
+    tab, lo, hi, var, col, F, depth = z
+    sn = sincos(eth)[0]
+    vs = vr * (sn / eth if eth != 0.0 else 1.0)  # v_r sinc(e_theta)
+    pdc = kind == 1
+    zs = (wr, vs, ex, ey, 0.0) if pdc else (ex, ey, sn, ey * ey, vs)
+    u = (_level_u(zs, tab, lo, hi, var, col, 0), _level_u(zs, tab, lo, hi, var, col, 1),
+         _level_u(zs, tab, lo, hi, var, col, 2), _level_u(zs, tab, lo, hi, var, col, 3),
+         _level_u(zs, tab, lo, hi, var, col, 4))
+    e, zero, F = (ex, ey, eth), (0.0, 0.0, 0.0), (tab, F)
+    if depth == 1:
+        u0, u1, u2 = _rules(zero, 1.0 - u[0], u[0], 0, e, F, kind)
+    else:
+        u0, u1, u2 = _rules1(_rules1(zero, 1.0 - u[0], u, 0, e, F, kind, depth), u[0], u, 1,
+                             e, F, kind, depth)
+    if pdc:
         return vr * ce - u0, wr - u1
     return vr * ce + -u0 * ex, wr + vr * (-u1 * ey + -u2 * se)
 

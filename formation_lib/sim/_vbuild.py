@@ -16,17 +16,28 @@ _COMPILED: dict = {}
 def _options() -> dict[str, tuple[str, str]]:
     """The LLVM options of the vectorised kernel's compile: name -> (value, value restored).
 
-    * ``-inline-threshold=5000``: the lane loop must be one straight body to be vectorised, so
-      the per-stage functions (``_equations.stage``, ``heading_part``, ``sincos``, called 4-8
-      times each) must be inlined; LLVM's -O3 inliner refuses functions that large. (numba's own
-      ``inline="always"`` does it at its IR level, but made the compile 5x slower: 90 s of
-      type inference.) Restored to 250, the threshold of LLVM's -O3 pipeline, which is
-      numba's default (once given, LLVM uses this value at every level).
-    * ``-force-vector-width=8``: 8 doubles per operation (one zmm register with AVX-512, two
-      ymm with AVX2), where the cost model would choose 4 on this CPU family; see the module
-      docstring. Restored to 0 (LLVM's default: the cost model chooses).
+    * ``-inline-threshold=100000``: the lane loop must be one straight body to be vectorised, so
+      everything it calls (``_equations.rk4_step``, four ``stage`` calls, a fuzzy law's rule
+      walk) must be inlined; LLVM's -O3 inliner refuses functions that large (at 5,000 the
+      fuzzy laws' ``rk4_step`` stayed a call). (numba's own ``inline="always"`` does it at its
+      IR level, but made the compile 5x slower: 90 s of type inference.) Restored to 250, the
+      threshold of LLVM's -O3 pipeline, which is numba's default (once given, LLVM uses this
+      value at every level).
+    * ``-force-vector-width``: 8 doubles per operation with AVX-512 (one zmm register), 4
+      without (one ymm with AVX2: measured on an AVX2 Zen 3, 8 as two ymm spilled more and ran
+      PDC 7 % slower, Kanayama the same). Restored to 0 (LLVM's default: the cost model
+      chooses).
+    * ``-memory-check-merge-threshold=100000``: the loop-access analysis gives up on a loop
+      whose loads it cannot group in that many comparisons (LLVM's default 100), and then the
+      loop is not vectorised; the paper-literal law's 32-rule walk (288 table loads per stage)
+      is past the default. Restored to 100.
     """
-    return {"inline-threshold": ("5000", "250"), "force-vector-width": ("8", "0")}
+    import llvmlite.binding as llvm
+
+    wide = bool(llvm.get_host_cpu_features().get("avx512f", False))
+    return {"inline-threshold": ("100000", "250"),
+            "force-vector-width": ("8" if wide else "4", "0"),
+            "memory-check-merge-threshold": ("100000", "100")}
 
 
 SCALAR_OPTIONS = {"inline-threshold": ("5000", "250")}

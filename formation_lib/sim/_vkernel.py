@@ -12,8 +12,8 @@ Why this design
 ---------------
 * **Structure of arrays, blocks of robots.** A block of :data:`LANES` robots lives in one
   scratch buffer, one row of :data:`LANES` doubles per quantity (11 states, follower heading,
-  reference parts at the three stage times, stage-1 outputs, metric accumulators, and the
-  fuzzy laws' stage rows: ~170 rows, 22 KB, inside a 32 KB L1). Every access is
+  reference parts at the three stage times, stage-1 outputs, metric accumulators; then the
+  fuzzy law's tables: ~110 rows, 14 KB, inside a 32 KB L1). Every access is
   ``buffer[row * LANES + lane]`` with ``row`` and ``LANES`` compile-time constants, so LLVM
   sees one base pointer and constant distances between rows: it proves the rows do not overlap
   and needs no runtime alias check. (The throw-away probe of issue 13 used one array per
@@ -51,13 +51,15 @@ Why this design
   than the vectors save.
 
 The fuzzy laws (:class:`~formation_lib.control.pdc.PdcController`,
-:class:`~formation_lib.control.literal.LiteralPdcController`) run stage by stage over the block,
-with their rule loop outside the lanes (:func:`fuzzy_stage`; ``e_theta`` by a polynomial
-``atan2``, ``_equations.atan2_poly``). Not vectorised (falls back to the scalar kernel, see
-:func:`unsupported`): the ``"clip"`` limiter policy, kinematic runs without a wheel limit, and
-angles outside the polynomial's reduction range (:data:`SINCOS_LIMIT`, checked before the run
-for the references and during it for the robots' headings, which then rerun on the scalar
-kernel).
+:class:`~formation_lib.control.literal.LiteralPdcController`) run in the same lane loop as
+Kanayama's, through the same ``_equations.rk4_step``: their rule loop is written out as a walk
+of the premises (``_equations.fuzzy_tree``, the same numbers as the scalar rule loop), whose
+depth :func:`fuzzy_step_block` makes a constant of each inlined copy; ``e_theta`` by a
+polynomial ``atan2`` (``_equations.atan2_poly``). Not vectorised (falls back to the scalar
+kernel, see :func:`unsupported`): the ``"clip"`` limiter policy, kinematic runs without a wheel
+limit, and angles outside the polynomial's reduction range (:data:`SINCOS_LIMIT`, checked
+before the run for the references and during it for the robots' headings, which then rerun on
+the scalar kernel).
 """
 
 import math
@@ -70,25 +72,18 @@ from formation_lib.sim import _layout as L
 from formation_lib.sim import _vbuild
 from formation_lib.sim._equations import (
     SINCOS_LIMIT,
-    atan2_poly,
     changing_slot,
     circle,
-    heading_part,
     lemniscate,
-    limit_wheels,
     line,
     load,
-    posture_error,
     rigid_part,
     rk4_step,
-    robot_rates,
     sample_terms,
     sbc_part,
     sincos,
-    stage,
     store,
     tangent_part,
-    wheel_references,
     wrap,
 )
 
@@ -136,6 +131,17 @@ OUT = _rows(L.N_OUT)
 OK = _rows(1)  # 1 if the reference parts of the step were defined (rigid reading), else 0
 CHK = _rows(1)  # 0 for a healthy lane, else NaN (non-finite, stopped, or out of range)
 A = _rows(L.N_VACC)  # metric accumulators, L.V_* layout
+KEEP = _rows(L.N_STATE + 1)  # the state and heading kept over the final sample's step
+N_PREMISES = 5  # the paper-literal law's; PDC's 4 are padded with one that does not vary
+# the fuzzy law's tables (fuzzy_tables): 4 rows of N_PREMISES, then up to 2^5 rules of 9
+TAB = _rows(-(-(4 * N_PREMISES + 9 * 2**N_PREMISES) // LANES))
+N_ROWS = _NEXT_ROW[0]
+
+
+@jit
+def _copy_rows(a, dst, src, count):
+    for q in range(count * LANES):
+        store(a, dst * LANES + q, load(a, src * LANES + q))
 
 
 @jit
@@ -262,22 +268,15 @@ def _store_stage1(a, r, s, hf, cur, ra, o):
 
 
 @jit
-def lane_step(a, r, dt, moving, final, pl, md, pd, limit, dyn, z, t=0.0):
-    """One RK4 step of lane r (or, with ``final``, only the stage-1 outputs at its state) from
-    time ``t`` (read by a user law only)."""
+def lane_step(a, r, dt, moving, kind, pl, md, pd, limit, dyn, z, t=0.0):
+    """One RK4 step of lane r with the law ``kind`` from time ``t`` (read by a user law only)."""
     s = ld11(a, S, r)
     hf = ld(a, HF, r)
     od, d = ld(a, OD, r), ld(a, P + L.R_D, r)
     g = (ld(a, G, r), ld(a, G + 1, r), ld(a, G + 2, r))
-    cur = ld9(a, CUR, r)
-    if final:
-        ra = heading_part(cur, hf, moving, od, d, True)
-        _, o = stage(s, ra, False, 0, g, z, pl, md, pd, limit, False, dyn, True, None, t)
-        _store_stage1(a, r, s, hf, cur, ra, o)
-        return
-    mid, nxt = ld9(a, MID, r), ld9(a, NXT, r)
-    s1, hf1, ra, o = rk4_step(s, hf, cur, mid, nxt, dt, moving, od, d, False, 0, g, z, pl, md,
-                              pd, limit, False, dyn, True, None, t)
+    cur, mid, nxt = ld9(a, CUR, r), ld9(a, MID, r), ld9(a, NXT, r)
+    s1, hf1, ra, o = rk4_step(s, hf, cur, mid, nxt, dt, moving, od, d, kind != 0, kind, g, z,
+                              pl, md, pd, limit, False, dyn, True, None, t)
     _store_stage1(a, r, s, hf, cur, ra, o)
     _finish_lane(a, r, s1, hf1)
 
@@ -301,169 +300,29 @@ def _finish_lane(a, r, s1, hf1):
 
 
 @jit
-def step_block(a, dt, moving, final, pl, md, pd, limit, dyn, z, t=0.0):
-    """One RK4 step of every lane from time ``t`` (the loop LLVM vectorises)."""
+def step_block(a, dt, moving, kind, pl, md, pd, limit, dyn, z, t=0.0):
+    """One RK4 step of every lane from time ``t`` (the loop LLVM vectorises; ``kind`` and
+    ``moving`` are constants at each call site once inlined, so no lane branches on them)."""
     if moving:
         for r in range(LANES):
-            lane_step(a, r, dt, True, final, pl, md, pd, limit, dyn, z, t)
+            lane_step(a, r, dt, True, kind, pl, md, pd, limit, dyn, z, t)
     else:
         for r in range(LANES):
-            lane_step(a, r, dt, False, final, pl, md, pd, limit, dyn, z, t)
-
-
-# --- the fuzzy laws (PDC, paper-literal): stage by stage, the rule loop outside the lanes ------
-# A rule loop inside the lane loop would stop the vectoriser (its trip count is the law's), so
-# for these laws a step runs as four stages over the block: lanes (error, memberships), then
-# rules (each a lane loop adding its share), then lanes (law, limiter, torque, plant, the RK4
-# sums). Each rule's premise factors are a + b u (a, b = 0, 1 for "u"; 1, -1 for "1 - u"; 1, 0
-# for a premise that does not vary): the same factors, in the same order, as the scalar law.
-N_PREMISES = 5  # the paper-literal law's; PDC's 4 are padded with a non-varying one
-RULE_A, RULE_B, RULE_F = 0, N_PREMISES, 2 * N_PREMISES  # columns of a rules row
-RULE_COLS = 2 * N_PREMISES + 9  # a, b, then F (3 outputs x 3 errors, zero-padded)
-
-SS = _rows(L.N_STATE)  # the stage's state
-K, KS = _rows(L.N_STATE), _rows(L.N_STATE)  # the stage's rates, and the RK4 sum of them
-E = _rows(5)  # e_x, e_y, e_theta, cos e_theta, sin e_theta
-CSN = _rows(2)  # cos and sin of the robot heading
-RF = _rows(6)  # the stage's reference (heading_part)
-U = _rows(N_PREMISES)  # memberships
-UA = _rows(3)  # the rule sums
-HPREV, HSUM = _rows(1), _rows(1)  # the last stage's w_r, and the RK4 sum of them
-N_ROWS = _NEXT_ROW[0]
+            lane_step(a, r, dt, False, kind, pl, md, pd, limit, dyn, z, t)
 
 
 @jit
-def _mu(z, prem, k):
-    """Membership of premise k at z (1 where the premise does not vary)."""
-    lo, hi, var = load(prem, k), load(prem, N_PREMISES + k), load(prem, 2 * N_PREMISES + k)
-    u = min(max((z - lo) / (hi - lo), 0.0), 1.0)
-    return u if var != 0.0 else 1.0
-
-
-@jit
-def _memberships(a, r, law, ex, ey, eth, vr, wr, prem):
-    """Premise memberships of lane r (SectorRules: clipped, 1 where a premise is constant)."""
-    sn_e, _ = sincos(eth)
-    vs = vr * (sn_e / eth if eth != 0.0 else 1.0)  # v_r sinc(e_theta)
-    pdc = law == 1
-    zs = (wr if pdc else ex, vs if pdc else ey, ex if pdc else sn_e, ey if pdc else ey * ey,
-          0.0 if pdc else vs)
-    st(a, U, r, _mu(zs[0], prem, 0))
-    st(a, U + 1, r, _mu(zs[1], prem, 1))
-    st(a, U + 2, r, _mu(zs[2], prem, 2))
-    st(a, U + 3, r, _mu(zs[3], prem, 3))
-    st(a, U + 4, r, _mu(zs[4], prem, 4))
-
-
-@jit
-def fuzzy_stage(a, q, dt, moving, law, n_rules, rules, prem, pl, md, pd, limit, dyn):
-    """RK4 stage q (0-3) of every lane with a fuzzy law."""
-    c = (0.0, 0.5 * dt, 0.5 * dt, dt)[q]
-    slot = (CUR, MID, MID, NXT)[q]
-    for r in range(LANES):
-        s = ld11(a, S, r)
-        if q > 0:
-            s = (s[0] + c * ld(a, K, r), s[1] + c * ld(a, K + 1, r), s[2] + c * ld(a, K + 2, r),
-                 s[3] + c * ld(a, K + 3, r), s[4] + c * ld(a, K + 4, r),
-                 s[5] + c * ld(a, K + 5, r), s[6] + c * ld(a, K + 6, r),
-                 s[7] + c * ld(a, K + 7, r), s[8] + c * ld(a, K + 8, r),
-                 s[9] + c * ld(a, K + 9, r), s[10] + c * ld(a, K + 10, r))
-        hf = ld(a, HF, r)
-        thf = hf + c * ld(a, HPREV, r) if q > 0 else hf
-        rf = heading_part(ld9(a, slot, r), thf, moving, ld(a, OD, r), ld(a, P + L.R_D, r), True)
-        ex, ey, _, ce, se, cth, sth = posture_error(s, rf, False, True)
-        eth = atan2_poly(se, ce)
-        _memberships(a, r, law, ex, ey, eth, rf[4], rf[5], prem)
-        st11(a, SS, r, s)
-        st(a, E, r, ex)
-        st(a, E + 1, r, ey)
-        st(a, E + 2, r, eth)
-        st(a, E + 3, r, ce)
-        st(a, E + 4, r, se)
-        st(a, CSN, r, cth)
-        st(a, CSN + 1, r, sth)
-        st(a, RF, r, rf[0])
-        st(a, RF + 1, r, rf[1])
-        st(a, RF + 2, r, rf[2])
-        st(a, RF + 3, r, rf[3])
-        st(a, RF + 4, r, rf[4])
-        st(a, RF + 5, r, rf[5])
-        st(a, UA, r, 0.0)
-        st(a, UA + 1, r, 0.0)
-        st(a, UA + 2, r, 0.0)
-    for m in range(n_rules):
-        w = m * RULE_COLS  # rule m's row
-        a0, a1, a2, a3, a4 = (load(rules, w + RULE_A), load(rules, w + RULE_A + 1),
-                              load(rules, w + RULE_A + 2), load(rules, w + RULE_A + 3),
-                              load(rules, w + RULE_A + 4))
-        b0, b1, b2, b3, b4 = (load(rules, w + RULE_B), load(rules, w + RULE_B + 1),
-                              load(rules, w + RULE_B + 2), load(rules, w + RULE_B + 3),
-                              load(rules, w + RULE_B + 4))
-        w += RULE_F
-        f = (load(rules, w), load(rules, w + 1), load(rules, w + 2), load(rules, w + 3),
-             load(rules, w + 4), load(rules, w + 5), load(rules, w + 6), load(rules, w + 7),
-             load(rules, w + 8))
-        for r in range(LANES):
-            h = ((a0 + b0 * ld(a, U, r)) * (a1 + b1 * ld(a, U + 1, r))
-                 * (a2 + b2 * ld(a, U + 2, r)) * (a3 + b3 * ld(a, U + 3, r))
-                 * (a4 + b4 * ld(a, U + 4, r)))
-            ex, ey, eth = ld(a, E, r), ld(a, E + 1, r), ld(a, E + 2, r)
-            st(a, UA, r, ld(a, UA, r) + h * (f[0] * ex + f[1] * ey + f[2] * eth))
-            st(a, UA + 1, r, ld(a, UA + 1, r) + h * (f[3] * ex + f[4] * ey + f[5] * eth))
-            st(a, UA + 2, r, ld(a, UA + 2, r) + h * (f[6] * ex + f[7] * ey + f[8] * eth))
-    pdc = law == 1
-    weight = (1.0, 2.0, 2.0, 1.0)[q]
-    for r in range(LANES):
-        ex, ey, eth, ce, se = (ld(a, E, r), ld(a, E + 1, r), ld(a, E + 2, r), ld(a, E + 3, r),
-                               ld(a, E + 4, r))
-        vr, wr = ld(a, RF + 4, r), ld(a, RF + 5, r)
-        u0, u1, u2 = ld(a, UA, r), ld(a, UA + 1, r), ld(a, UA + 2, r)
-        # as _equations.fuzzy: PDC's and the paper-literal law's outputs
-        vd = vr * ce - u0 if pdc else vr * ce + -u0 * ex
-        wd = wr - u1 if pdc else wr + vr * (-u1 * ey + -u2 * se)
-        ur, ul = wheel_references(vd, wd, md)
-        ur, ul, sat = limit_wheels(ur, ul, limit, False, True)
-        s = ld11(a, SS, r)
-        k, er, el, tr, tl = robot_rates(s, ld(a, CSN, r), ld(a, CSN + 1, r), ur, ul, pl, md, pd,
-                                        dyn, True)
-        st11(a, K, r, k)
-        ks = ld11(a, KS, r)
-        st11(a, KS, r, k if q == 0 else (
-            ks[0] + weight * k[0], ks[1] + weight * k[1], ks[2] + weight * k[2],
-            ks[3] + weight * k[3], ks[4] + weight * k[4], ks[5] + weight * k[5],
-            ks[6] + weight * k[6], ks[7] + weight * k[7], ks[8] + weight * k[8],
-            ks[9] + weight * k[9], ks[10] + weight * k[10]))
-        st(a, HPREV, r, wr)
-        st(a, HSUM, r, wr if q == 0 else ld(a, HSUM, r) + weight * wr)
-        if q == 0:
-            o = (ex, ey, eth, ce, se, vr, wr, vd, wd, ur, ul, er, el, tr, tl,
-                 1.0 if sat else 0.0)
-            ra = (ld(a, RF, r), ld(a, RF + 1, r))
-            _store_stage1(a, r, s, ld(a, HF, r), ld9(a, CUR, r), ra, o)
-
-
-@jit
-def fuzzy_step_block(a, dt, moving, final, law, n_rules, rules, prem, pl, md, pd, limit, dyn):
-    """One RK4 step of every lane with a fuzzy law (or, with ``final``, its stage-1 outputs)."""
-    for q in range(1 if final else 4):
-        # moving as a constant in each call, so that each inlined copy has no branch on it
-        if moving:
-            fuzzy_stage(a, q, dt, True, law, n_rules, rules, prem, pl, md, pd, limit, dyn)
-        else:
-            fuzzy_stage(a, q, dt, False, law, n_rules, rules, prem, pl, md, pd, limit, dyn)
-    if final:
-        return
-    h6 = dt / 6.0
-    for r in range(LANES):
-        s = ld11(a, S, r)
-        s1 = (s[0] + h6 * ld(a, KS, r), s[1] + h6 * ld(a, KS + 1, r),
-              s[2] + h6 * ld(a, KS + 2, r), s[3] + h6 * ld(a, KS + 3, r),
-              s[4] + h6 * ld(a, KS + 4, r), s[5] + h6 * ld(a, KS + 5, r),
-              s[6] + h6 * ld(a, KS + 6, r), s[7] + h6 * ld(a, KS + 7, r),
-              s[8] + h6 * ld(a, KS + 8, r), s[9] + h6 * ld(a, KS + 9, r),
-              s[10] + h6 * ld(a, KS + 10, r))
-        hf = ld(a, HF, r)
-        _finish_lane(a, r, s1, hf + h6 * ld(a, HSUM, r) if moving else hf)
+def fuzzy_step_block(a, dt, moving, law, pl, md, pd, limit, dyn, z, t):
+    """:func:`step_block` with a fuzzy law: its kind and the depth of its rule walk constants
+    in each call (:func:`fuzzy_tables`; a copy for a user law replaces this function by a
+    stub, ``_custom``). PDC's default design has 3 varying premises of 4."""
+    tab, lo, hi, var, col, f, depth = z
+    if law == 2:
+        step_block(a, dt, moving, 2, pl, md, pd, limit, dyn, (tab, lo, hi, var, col, f, 5), t)
+    elif depth == 3:
+        step_block(a, dt, moving, 1, pl, md, pd, limit, dyn, (tab, lo, hi, var, col, f, 3), t)
+    else:
+        step_block(a, dt, moving, 1, pl, md, pd, limit, dyn, (tab, lo, hi, var, col, f, 4), t)
 
 
 # --- metrics (metrics.tracking_metrics's definitions, as selects) ---------------------------
@@ -620,9 +479,18 @@ def kernel(ints, floats, state, heading, rows, gains, rules, premises, acc, gid,
     are in group order, the recorded channels in the caller's (``gid``)."""
     buf = np.zeros(N_ROWS * LANES)
     a = buf.ctypes.data
-    dummy = np.zeros(1)  # the fuzzy tables' addresses: unused by Kanayama, the only law here
-    u = dummy.ctypes.data
-    z = (u, u, u, u, u, u, 0, 0, 0)
+    # the fuzzy law's tables (fuzzy_tables; _equations.fuzzy_tree) in the block's buffer: lo,
+    # hi, varies, the premise of each column, F; and the number of varying premises
+    depth = 0
+    for k in range(N_PREMISES):
+        depth += premises[2, k] != 0.0
+    w = TAB * LANES
+    for q in range(4 * N_PREMISES):
+        store(a, w + q, premises[q // N_PREMISES, q % N_PREMISES])
+    for q in range(rules.size):
+        store(a, w + 4 * N_PREMISES + q, rules[q // 9, q % 9])
+    z = (a, w, w + N_PREMISES, w + 2 * N_PREMISES, w + 3 * N_PREMISES, w + 4 * N_PREMISES,
+         depth)
     pl = (floats[L.FL_PLANT], floats[L.FL_PLANT + 1], floats[L.FL_PLANT + 2],
           floats[L.FL_PLANT + 3], floats[L.FL_PLANT + 4], floats[L.FL_PLANT + 5],
           floats[L.FL_PLANT + 6], floats[L.FL_PLANT + 7])
@@ -638,8 +506,8 @@ def kernel(ints, floats, state, heading, rows, gains, rules, premises, acc, gid,
     j_steady, dyn = ints[L.I_J_STEADY], ints[L.I_DYN] != 0
     kind, mode = float(ints[L.I_CURVE]), float(ints[L.I_MODE])
     changing, moving = ints[L.I_CHANGING] != 0, ints[L.I_MOVING] != 0
-    law, n_rules = ints[L.I_LAW], rules.shape[0]
-    ra, pa = rules.ctypes.data, premises.ctypes.data
+    law = ints[L.I_LAW]
+    final = ints[L.I_STEP1] == n_steps and n_steps % every == 0  # the final sample is ours
     metrics = acc.shape[0] > 0
     c = channels
     recording = (c[0].shape[0] + c[1].shape[0] + c[2].shape[0] + c[3].shape[0] + c[4].shape[0]
@@ -656,36 +524,32 @@ def kernel(ints, floats, state, heading, rows, gains, rules, premises, acc, gid,
         part_block(a, CUR, i0 * dt, kind, mode, changing)
         countdown = (every - i0 % every) % every
         j = (i0 + every - 1) // every
-        for i in range(i0, i1):
-            rec = countdown == 0
+        i = i0
+        while i < i1 or (final and i == i1):
+            # the final sample (i == i1 == n_steps) is the stage-1 outputs of one more step,
+            # whose new state is not kept: one call site of the step per law, so one copy
+            last = i == i1
+            rec = countdown == 0 or last
             countdown = every - 1 if rec else countdown - 1
+            if last:
+                j = n_steps // every
+                _copy_rows(a, KEEP, S, L.N_STATE + 1)
             part_block(a, MID, i * dt + 0.5 * dt, kind, mode, changing)
             part_block(a, NXT, (i + 1) * dt, kind, mode, changing)
             if law == 0:
-                step_block(a, dt, moving, False, pl, md, pd, limit, dyn, z, i * dt)
+                step_block(a, dt, moving, 0, pl, md, pd, limit, dyn, z, i * dt)
             else:
-                fuzzy_step_block(a, dt, moving, False, law, n_rules, ra, pa, pl, md, pd, limit,
-                                 dyn)
+                fuzzy_step_block(a, dt, moving, law, pl, md, pd, limit, dyn, z, i * dt)
+            if last:
+                _copy_rows(a, S, KEEP, L.N_STATE + 1)
             if rec:
                 if metrics:
                     metrics_block(a, j, j >= j_steady, frac, floor)
                 if recording:
                     record_block(a, j, b0, nb, gid, moving, channels)
                 j += 1
-            if not _check(a, b0, nb, i, status):
-                break
-        if i1 == n_steps and n_steps % every == 0:
-            # the final sample: stage-1 outputs at the final state
-            if law == 0:
-                step_block(a, dt, moving, True, pl, md, pd, limit, dyn, z, n_steps * dt)
-            else:
-                fuzzy_step_block(a, dt, moving, True, law, n_rules, ra, pa, pl, md, pd, limit,
-                                 dyn)
-            j = n_steps // every
-            if metrics:
-                metrics_block(a, j, j >= j_steady, frac, floor)
-            if recording:
-                record_block(a, j, b0, nb, gid, moving, channels)
+            # every lane stopped: on to the final sample, as the scalar kernel
+            i = i + 1 if last or _check(a, b0, nb, i, status) else i1
         for r in range(nb):
             for q in range(L.N_STATE):
                 state[b0 + r, q] = ld(a, S + q, r)
@@ -751,23 +615,25 @@ def unsupported(p, n_steps: int, dt: float) -> str | None:
 
 
 def fuzzy_tables(p) -> tuple[np.ndarray, np.ndarray]:
-    """A fuzzy law's rules as the kernel reads them: per rule the premise factors a + b u
-    (``RULE_A``, ``RULE_B``) and the gains F flattened (``RULE_F``); and the premise box
-    (rows lo, hi, varies, padded to :data:`N_PREMISES`). Empty (no rules) for Kanayama."""
-    premises = np.zeros((3, N_PREMISES))
-    premises[1] = 1.0  # a padded premise: box [0, 1], not varying
+    """A fuzzy law's tables as :func:`formation_lib.sim._equations.fuzzy_tree` walks them:
+    the premise boxes (rows lo, hi, varies, and the law's premise index), the varying
+    premises first in their order, padded to :data:`N_PREMISES`; and F with a row of 9 (its
+    outputs' gains, zero-padded) per path of the walk (:func:`fuzzy_step_block` chooses its
+    depth: the varying premises, or PDC's 4), rule m's at the path of its bits (SectorRules:
+    1 for a premise that does not vary), zeros elsewhere. Zeros for Kanayama."""
+    premises = np.zeros((4, N_PREMISES))
+    premises[1], premises[3] = 1.0, np.arange(N_PREMISES)  # padding: box [0, 1], not varying
     if p.kind == 0:
-        return np.zeros((0, RULE_COLS)), premises
+        return np.zeros((1, 9)), premises
     n_p, n_rules = p.lo.shape[0], p.bits.shape[0]
-    premises[0, :n_p], premises[1, :n_p], premises[2, :n_p] = p.lo, p.hi, p.var
-    rules = np.zeros((n_rules, RULE_COLS))
-    rules[:, RULE_A:RULE_A + N_PREMISES] = 1.0
-    for k in np.flatnonzero(p.var != 0.0):
-        one = p.bits[:, k] == 1.0
-        rules[:, RULE_A + k] = np.where(one, 0.0, 1.0)
-        rules[:, RULE_B + k] = np.where(one, 1.0, -1.0)
+    order = np.argsort(p.var == 0.0, kind="stable")  # the varying premises first
+    premises[:, :n_p] = p.lo[order], p.hi[order], p.var[order], order
+    n_var = int(np.count_nonzero(p.var))
+    depth = 5 if p.kind == 2 else (3 if n_var == 3 else 4)
+    path = (p.bits[:, order[:depth]] == 1.0).astype(np.int64) @ (2 ** np.arange(depth)[::-1])
+    rules = np.zeros((2**depth, 9))
     flat = p.F.reshape(n_rules, -1)
-    rules[:, RULE_F:RULE_F + flat.shape[1]] = flat
+    rules[path, :flat.shape[1]] = flat
     return rules, premises
 
 

@@ -298,9 +298,10 @@ def shared_source_digest() -> str:
 
     here = os.path.dirname(os.path.abspath(__file__))
     h = hashlib.sha256()
-    # sim/noise.py: the noise stream's constants, which _equations compiles in
+    # sim/noise.py: the noise stream's constants, which _equations compiles in; _vbuild.py:
+    # the LLVM options (inlining, vector width) the code was compiled with
     for path in (os.path.join(here, "_equations.py"), _layout.__file__, _compiled.__file__,
-                 os.path.join(here, "noise.py")):
+                 os.path.join(here, "noise.py"), os.path.join(here, "_vbuild.py")):
         with open(path, "rb") as fh:
             h.update(fh.read())
     return f"eq-{h.hexdigest()[:16]}"
