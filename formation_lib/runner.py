@@ -320,8 +320,22 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def skip_iri_grammar() -> None:
+    """Keep jsonschema from building its IRI grammar when papermill imports nbformat (~2.5 s of
+    CPU in every process: ``rfc3987_syntax`` compiles a Lark parser at import).
+
+    jsonschema registers its ``iri`` / ``iri-reference`` format checkers only when
+    ``rfc3987_syntax`` imports; the notebook schemas nbformat validates against use no
+    ``format`` keyword, so nothing a notebook run checks changes. For the command-line
+    processes only (the run command, ``make figures``): a library call leaves the caller's
+    interpreter alone. A no-op once the module is imported.
+    """
+    sys.modules.setdefault("rfc3987_syntax", None)  # None in sys.modules: its import fails
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line; returns the exit status (2: bad parameters, 1: the run failed)."""
+    skip_iri_grammar()
     parser = _parser()
     args = parser.parse_args(argv)
     contract = _contract()

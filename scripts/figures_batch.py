@@ -572,6 +572,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--timings", action="store_true",
                         help="print each run's kernel start, cell and shutdown times")
     args = parser.parse_args(argv)
+    skip_iri_grammar()  # papermill's nbformat import, ~2.5 s of CPU less (formation_lib.runner)
 
     root = args.root.resolve()
     paths = Paths(root=root, figures=(args.output_dir or root / "figures").resolve(),
@@ -693,6 +694,7 @@ from formation_lib.publish import (  # noqa: E402
     link_tree,
     recover,
 )
+from formation_lib.runner import skip_iri_grammar  # noqa: E402
 
 if __name__ == "__main__":
     try:

@@ -19,6 +19,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from figures_batch import BATCH, NOTEBOOKS  # noqa: E402
 
 pm = pytest.importorskip("papermill")
+import _warm_kernel  # noqa: E402 - after the papermill check
 
 pytestmark = pytest.mark.notebook
 
@@ -37,9 +38,8 @@ def _figures_snapshot() -> dict[str, int]:
 def test_batch_run_writes_figures_and_metrics(run, tmp_path):
     before = _figures_snapshot()
     params = dict(run.parameters, t_final=2.0, output_dir=str(tmp_path))
-    pm.execute_notebook(str(NOTEBOOKS / run.notebook), str(tmp_path / "executed.ipynb"),
-                        parameters=params, cwd=str(NOTEBOOKS), progress_bar=False,
-                        kernel_name="python3")
+    _warm_kernel.execute_notebook(str(NOTEBOOKS / run.notebook), str(tmp_path / "executed.ipynb"),
+                                  parameters=params, cwd=str(NOTEBOOKS))
     metrics = json.loads((tmp_path / "metrics" / f"{run.name}.json").read_text())
     assert metrics["parameters"]["t_final"] == 2.0
     if run.notebook == "pdc_design.ipynb":
@@ -68,9 +68,8 @@ def test_bad_parameter_fails_fast_with_the_library_error(bad, tmp_path, match):
     run = BATCH[0]
     params = dict(run.parameters, t_final=1.0, output_dir=str(tmp_path), **bad)
     with pytest.raises(pm.PapermillExecutionError) as info:
-        pm.execute_notebook(str(NOTEBOOKS / run.notebook), str(tmp_path / "bad.ipynb"),
-                            parameters=params, cwd=str(NOTEBOOKS), progress_bar=False,
-                            kernel_name="python3")
+        _warm_kernel.execute_notebook(str(NOTEBOOKS / run.notebook), str(tmp_path / "bad.ipynb"),
+                                      parameters=params, cwd=str(NOTEBOOKS))
     assert info.value.ename == "ValueError"
     assert match in info.value.evalue
 

@@ -34,7 +34,12 @@ def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 def _command(*args: str, cwd: Path, capfd, monkeypatch) -> subprocess.CompletedProcess:
     """``runner.main(args)`` in this process, from ``cwd``: what ``_cli`` runs, without a new
     interpreter and its imports (papermill and its schemas: ~5 s of CPU per run). The notebook
-    still runs in a kernel of its own; the environment the command sets for it is undone."""
+    runs on this process's warm kernel (tests/_warm_kernel.py: a new session in the command's
+    staging folder, ~3.5 s of CPU less than a new kernel); the command's own kernel start is
+    ``_cli``'s (the failing-run test). The environment the command sets is undone."""
+    import _warm_kernel
+
+    _warm_kernel.patch(monkeypatch)
     monkeypatch.chdir(cwd)
     monkeypatch.setenv("FORMATION_LIB_COMPILE_NOTICE", os.environ.get(
         "FORMATION_LIB_COMPILE_NOTICE", "1"))
@@ -350,12 +355,14 @@ def test_list_shows_every_notebook_with_defaults_units_and_choices(capsys):
 def test_notebook_refuses_an_unknown_papermill_parameter_itself(tmp_path, repository_state):
     # plain papermill bypasses the command: the notebook's own check cell must refuse
     pm = pytest.importorskip("papermill")
+    import _warm_kernel
+
     before = repository_state()
     with pytest.raises(pm.PapermillExecutionError) as info:
-        pm.execute_notebook(str(ROOT / "notebooks" / "single_robot.ipynb"),
-                            str(tmp_path / "out.ipynb"),
-                            parameters=dict(t_fnial=5, initial_error="[0, -0.3, 0.2]"),
-                            cwd=str(tmp_path), progress_bar=False, kernel_name="python3")
+        _warm_kernel.execute_notebook(str(ROOT / "notebooks" / "single_robot.ipynb"),
+                                      str(tmp_path / "out.ipynb"),
+                                      parameters=dict(t_fnial=5, initial_error="[0, -0.3, 0.2]"),
+                                      cwd=str(tmp_path))
     assert info.value.ename == "ParameterContractError"
     assert "t_fnial" in info.value.evalue and "t_final" in info.value.evalue
     assert info.value.exec_count <= 3, "refused in the cell after the parameters"

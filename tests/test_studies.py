@@ -105,12 +105,13 @@ NOTEBOOK_RUNS = {
 def test_study_notebook_executes_headless_into_output_dir(notebook, tmp_path):
     from pathlib import Path
 
-    pm = pytest.importorskip("papermill")
+    pytest.importorskip("papermill")
+    import _warm_kernel
+
     notebooks = Path(__file__).resolve().parent.parent / "notebooks"
     params = dict(NOTEBOOK_RUNS[notebook], output_dir=str(tmp_path))
-    pm.execute_notebook(str(notebooks / notebook), str(tmp_path / "executed.ipynb"),
-                        parameters=params, cwd=str(notebooks), progress_bar=False,
-                        kernel_name="python3")
+    _warm_kernel.execute_notebook(str(notebooks / notebook), str(tmp_path / "executed.ipynb"),
+                                  parameters=params, cwd=str(notebooks))
     written = {p.name for p in tmp_path.iterdir()}
     if notebook == "explore.ipynb":
         assert {"study_explore.png", "study_explore.svg"} <= written
