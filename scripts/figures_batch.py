@@ -137,7 +137,10 @@ BATCH: list[Run] = [
 
 STUDIES: list[Run] = [
     Run("basins_full", "basins.ipynb", dict(run_name="basins_full", n=100)),
-    Run("larger_formations", "larger_formations.ipynb", dict(run_name="larger_formations")),
+    # the notebook's default chain run is 6 s (settled by 3.2 s) so that nbval stays short;
+    # the study keeps 15 s (steady errors ~1e-9 m)
+    Run("larger_formations", "larger_formations.ipynb", dict(run_name="larger_formations",
+                                                             chain_t_final=15.0)),
     Run("robustness", "robustness.ipynb", dict(run_name="robustness")),
     Run("paper_calibration_full", "paper_calibration.ipynb", dict(
         run_name="paper_calibration_full", n=800, refine=3, n_each=10, top=12, progress=True)),

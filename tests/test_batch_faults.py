@@ -7,8 +7,9 @@ and REPRODUCTION.md are byte-identical to before, no kernel the batch started is
 staging folder or temporary file is left.
 
 Two kinds of runs: the real ``single_robot`` / ``formation`` notebooks with ``t_final = 2`` s
-(a signal during a run, a failing notebook, a successful batch), and, where the fault lies after
-every run has finished (publication, report write, the lock), a stub notebook with the same
+(a signal during a run, the failing notebook, a successful batch), and, where the fault lies
+after every run has finished (publication, report write, the lock) or where a run only has to
+be there (the single-robot run beside the failing formation run), a stub notebook with the same
 parameters that writes a few files in a fraction of a second, so the file stays short. The
 points after the runs are reached through the script's documented fault hook
 (``FORMATION_LIB_BATCH_FAULT``); a signal during a run needs none.
@@ -28,6 +29,9 @@ from pathlib import Path
 
 import pytest
 
+from formation_lib.runner import skip_iri_grammar
+
+skip_iri_grammar()  # this process's nbformat import: ~2.5 s of CPU less (the schemas use no IRI)
 psutil = pytest.importorskip("psutil")
 pytest.importorskip("papermill")
 
@@ -236,6 +240,7 @@ def test_signal_during_a_run_changes_nothing_and_kills_the_kernels(checkout, sig
 
 
 def test_failing_notebook_publishes_nothing_and_names_the_cell(checkout):
+    _stub(checkout)  # the run beside the failing one: it has to finish, not to compute
     nb_path = checkout / "notebooks" / "formation.ipynb"
     nb = json.loads(nb_path.read_text())
     code = [c for c in nb["cells"] if c["cell_type"] == "code"]
