@@ -54,7 +54,9 @@ notebooks: $(STAMP)
 # name their own group, the longest units first (tests/conftest.py); --no-loadscope-reorder keeps
 # that order (xdist would sort the units by their number of tests). nbval: --dist loadfile keeps
 # a notebook's cells on one worker; the longest notebooks first (NBVAL_FIRST, measured; pytest
-# drops the repeated paths).
+# drops the repeated paths). The unit tests load no nbval plugin (-p no:nbval): its import of
+# nbformat would build jsonschema's IRI grammar in every process (~2.5 s of CPU each), which
+# the notebook tests skip (formation_lib.runner.skip_iri_grammar, before they import papermill).
 # Before the fan-out, one process compiles the simulation kernels into numba's disk cache (~85 s
 # of CPU on a cold cache, as on CI's clean clone; ~4 s to load them when warm): otherwise both
 # workers, and every notebook kernel started meanwhile, compile the same kernels at once.
@@ -69,7 +71,7 @@ TEST_JOBS ?= 2
 PORTABLE ?=
 PROFILE_CMD := $(if $(filter 1 yes true,$(PORTABLE)),$(PY) scripts/check_portability.py --exec,)
 NBVAL_CACHE := $(if $(filter 1 yes true,$(PORTABLE)),nbval-cache,cache)
-NBVAL_FIRST := robustness larger_formations paper_calibration pdc_design basins
+NBVAL_FIRST := larger_formations paper_calibration basins robustness pdc_design
 WARM_UP := from formation_lib import circle, simulate; from formation_lib.sim import engine; \
   simulate(circle(), t_final=0.01); engine.KERNEL = "vector"; \
   simulate(circle(radius=[1.0, 2.0]), t_final=0.01)
@@ -79,7 +81,8 @@ test: $(STAMP)
 	@tmp="$$(mktemp -d)"; trap 'rm -rf "$$tmp"' EXIT; mkdir "$$tmp/cache" "$$tmp/nbval-cache"; \
 	export FORMATION_LIB_CACHE_DIR="$$tmp/cache"; \
 	FORMATION_LIB_COMPILE_NOTICE=0 $(PY) -c '$(WARM_UP)' || exit 1; \
-	MPLBACKEND=Agg $(PY) -m pytest -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder; \
+	MPLBACKEND=Agg $(PY) -m pytest -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder \
+	  -p no:nbval; \
 	rc=$$?; if [ $$rc -eq 5 ]; then echo "ERROR: pytest collected no tests (exit 5)"; exit 1; fi; \
 	[ $$rc -eq 0 ] || exit $$rc; \
 	mkdir -p "$$tmp/notebooks"; cp notebooks/*.ipynb "$$tmp/notebooks/"; \

@@ -22,7 +22,10 @@ from __future__ import annotations
 import atexit
 import os
 
-import papermill as pm
+from formation_lib.runner import skip_iri_grammar
+
+skip_iri_grammar()  # before papermill's nbformat import: ~2.5 s of CPU (formation_lib.runner)
+import papermill as pm  # noqa: E402
 
 _RESET = """\
 import os as _os, sys as _sys
