@@ -13,6 +13,13 @@ import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+# Every test process that imports nbformat (papermill, the notebook tests) would otherwise build
+# jsonschema's IRI grammar (~2.5 s of CPU each); the notebook schemas use no IRI format, so
+# nothing a test checks changes. Here once, so no test file's import order decides it.
+from formation_lib.runner import skip_iri_grammar  # noqa: E402
+
+skip_iri_grammar()
+
 
 @pytest.fixture
 def rng() -> np.random.Generator:
