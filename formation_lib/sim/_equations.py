@@ -591,16 +591,18 @@ def _level_u(zs, tab, lo, hi, var, col, k):
 
 @jit
 def fuzzy_tree(kind, ex, ey, eth, ce, se, vr, wr, z):
-    """:func:`fuzzy_rules` branch-free, with the polynomial sine: ``z`` = (address, and the
+    """:func:`fuzzy_rules` branch-free, ``sin e_theta`` for sin(e_theta): ``z`` = (address, and the
     offsets there of lo, hi, varying, premise, F; the walk's depth): the premise boxes in walk
     order (the varying premises first; column k is the law's premise ``premise[k]``), F with 9
     columns and a row per path of the walk (zeros where a premise past the varying ones is
     "1 - u"). One address, so that the vectoriser sees the tables and the lanes' rows at known
-    distances (no runtime alias checks: with them the paper-literal loop was not vectorised).
-    The same numbers as the rule loop (but for the sign of a zero sum where a premise does not
-    vary)."""
+    distances.
+    The rule loop's products and sums; its inputs differ by sin(e_theta) only (round-off)."""
     tab, lo, hi, var, col, F, depth = z
-    sn = sincos(eth)[0]
+    # sin e_theta as the addition formulas give it: sin(atan2(se, ce)) = se / |(ce, se)|, and
+    # |(ce, se)| = 1 to a few ulps (tests/test_fuzzy_walk.py); a polynomial sine less per
+    # stage: PDC 1.8x Kanayama's time per robot-step, against 2.2x with sincos(e_theta)
+    sn = se
     vs = vr * (sn / eth if eth != 0.0 else 1.0)  # v_r sinc(e_theta)
     pdc = kind == 1
     zs = (wr, vs, ex, ey, 0.0) if pdc else (ex, ey, sn, ey * ey, vs)
