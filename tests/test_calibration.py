@@ -114,3 +114,21 @@ def test_presets_and_sound_default_are_searchable():
     d = rows[0]
     assert d["values"]["single_no_initial_error:max_position_error_m"] < 1e-8
     assert d["deficits"]["single_initial_error:max_kinematic_velocity_error"] > 0
+
+
+def test_a_refused_scenario_costs_only_itself_in_its_batch():
+    # the sweep's retry (formation_lib.studies.sweep, retry=): one group of three Kanayama
+    # scenarios on one robot, the middle one's formation needs more than the 15 rad/s limit,
+    # so the group's call is refused and each scenario reruns alone. The others equal their
+    # own evaluation bit for bit (the compiled kernel integrates robots independently)
+    ok = dict(cal.PAPER_LIKE, radius=2.0, speed=0.5)
+    bad = dict(ok, speed=1.0)  # the outer follower's wheel reaches 15.5 rad/s at t = 0
+    other = dict(ok, kinematic_bandwidth=1.0, start="reference")
+    rows = cal.evaluate([ok, bad, other], t_final=1.0)
+    assert [r["status"][:10] for r in rows] == ["ok", "infeasible", "ok"]
+    assert "above wheel_limit = 15 rad/s" in rows[1]["status"]
+    assert all(math.isnan(v) for v in rows[1]["values"].values())
+    for k in (0, 2):
+        alone = cal.evaluate([[ok, bad, other][k]], t_final=1.0)[0]
+        assert alone["values"] == rows[k]["values"]
+    assert rows[0]["values"] != rows[2]["values"]

@@ -117,3 +117,18 @@ def test_min_inter_robot_distance_of_a_passing_robot():
     assert out["time_s"] == pytest.approx(5.0)
     single = _fake_result(t, np.zeros((t.size, 1, 3)))
     assert metrics.min_inter_robot_distance(single)["min_inter_robot_distance_m"] == math.inf
+
+
+def test_metrics_indexed_by_a_robot_name_warn_and_give_the_robots_dict():
+    # the layout tracking_metrics returned before SimulationMetrics (robot -> metric) still
+    # reads, with a DeprecationWarning naming .robot(name); a metric key reads as before
+    t = np.linspace(0.0, 1.0, 11)
+    e = np.zeros((11, 2, 3))
+    e[:, 1, 1] = 0.3 * (1.0 - t)  # robot F1 starts 0.3 m off; the leader on its reference
+    m = metrics.tracking_metrics(_fake_result(t, e, names=("leader", "F1")))
+    with pytest.warns(DeprecationWarning, match=r"use metrics\.robot\('F1'\)"):
+        old = m["F1"]
+    assert old == m.robot("F1") and old["initial_position_error_m"] == pytest.approx(0.3)
+    np.testing.assert_array_equal(m["initial_position_error_m"], [0.0, 0.3])
+    with pytest.raises(KeyError, match=r"key must be a metric.*one of \('leader', 'F1'\)"):
+        m["F3"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -161,8 +162,24 @@ class SimulationMetrics:
     record_every: int
 
     def __getitem__(self, key: str) -> np.ndarray:
-        """The metric ``key`` of every robot, shape (n,), in robot order."""
-        return self.values[key]
+        """The metric ``key`` of every robot, shape (n,), in robot order.
+
+        A robot's name (the layout ``tracking_metrics`` returned before it returned this class,
+        robot -> metric) still gives that robot's ``{metric: value}`` dict, with a
+        ``DeprecationWarning`` naming :meth:`robot`.
+        """
+        if key not in self.values and key in self.names:
+            warnings.warn(f"metrics[{key!r}] by robot name is deprecated: use "
+                          f"metrics.robot({key!r}) (metrics[key] is one metric of every robot; "
+                          "metrics.table() is robot -> metric -> value)",
+                          DeprecationWarning, stacklevel=2)
+            return self.robot(key)
+        try:
+            return self.values[key]
+        except KeyError:
+            raise KeyError(f"metrics[{key!r}]: key must be a metric, one of "
+                           f"{tuple(self.values)} (or a robot name, deprecated: use "
+                           f".robot(name) for one of {self.names}), got {key!r}") from None
 
     def index(self, name: str) -> int:
         """Position of robot ``name`` on the robot axis."""

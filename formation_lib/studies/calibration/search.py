@@ -8,6 +8,7 @@ import time as _time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
+from typing import ClassVar
 
 import numpy as np
 
@@ -20,7 +21,7 @@ from formation_lib.robot.kinematics import WHEEL_LIMIT_POLICIES, wheel_speeds
 from formation_lib.robot.posture import wrap_angle
 from formation_lib.robot.presets import PRESETS
 from formation_lib.sim.result import SimulationDiverged
-from formation_lib.sim.simulate import simulate
+from formation_lib.studies.sweep import SweepGrid, sweep
 
 # --- targets ------------------------------------------------------------------------------------
 
@@ -327,62 +328,132 @@ def _group_key(s: Mapping[str, object]) -> tuple:
     return base + ("kanayama",)
 
 
-def _run_group(key, members: list[dict], t_final: float, dt: float) -> list[dict]:
-    """One simulate call for the single robots and one for the formations of a group."""
-    robot = PRESETS[key[0]].params
-    pid = pid_gains(key[1], derivative_filter=key[2])
-    common = dict(robot=robot, pid=pid, t_final=t_final, dt=dt, record="metrics",
-                  wheel_limit_policy=key[3])
-    # single robot: [without, with] initial error per scenario
-    radii = [s["radius"] for s in members for _ in range(2)]
-    speeds = [s["speed"] for s in members for _ in range(2)]
-    single = circle(radius=radii, speed=speeds)
-    e_single = np.array([e for _ in members for e in ((0.0, 0.0, 0.0), PAPER_INITIAL_ERROR)])
-    forms, e_form = [], []
-    for s in members:
-        for base in ((0.0, 0.0, 0.0), PAPER_INITIAL_ERROR):
-            ref = _formation(s)
-            forms.append(ref)
-            e_form.append(_formation_error(s, ref, base))
-    formation = StackedReference(*forms)
-    out = []
-    for ref, e0, per in ((single, e_single, 2), (formation, np.concatenate(e_form), 6)):
+# --- evaluation as a sweep ----------------------------------------------------------------------
+# Each scenario is two points of a sweep grid (formation_lib.studies.sweep): its single robot
+# (two robots: without and with initial error) and its formation (six robots). The scenario's
+# values ride in tag_* columns; the builder turns a chunk of points into one simulate call and
+# the measure reduces each point's robots to the targets of its run.
+
+_RUNS = {"single": 2, "formation": 6}  # robots per point
+# target run -> (point's run, robot offset within the point: [no error, with error] blocks)
+_OFFSETS = {"single_no_initial_error": ("single", 0), "single_initial_error": ("single", 1),
+            "formation_no_initial_error": ("formation", 0),
+            "formation_initial_error": ("formation", 3)}
+# robot order within a run: leader, F1, F2 (a single run is the "leader")
+_ROBOT_INDEX = {"leader": 0, "F1": 1, "F2": 2}
+
+
+def _point_scenario(params: Mapping[str, np.ndarray], i: int) -> dict:
+    """Scenario ``i`` of a chunk, read back from its ``tag_*`` columns."""
+    def plain(v):
+        return v.item() if isinstance(v, np.generic) else v
+    return {k: plain(params[f"tag_{k}"][i]) for k in SCENARIO_KEYS}
+
+
+@dataclass(frozen=True)
+class CalibrationScenarios:
+    """The sweep's scenario builder for :func:`evaluate` (the ScenarioBuilder protocol of
+    :mod:`formation_lib.studies.sweep.chunks`).
+
+    Points of one group share the robot, the PID gains, the limiter policy and, for PDC, the
+    circle and decay rate (one design), and the run (``tag_run``: ``"single"`` or
+    ``"formation"``); a chunk is one ``simulate`` call with per-robot circles, initial errors,
+    wheel speeds and Kanayama gains.
+
+    Attributes
+    ----------
+    t_final, dt : float
+        Duration and RK4 step of every run [s].
+    """
+
+    t_final: float
+    dt: float
+
+    def groups(self, grid) -> np.ndarray:
+        """Group codes by :func:`_group_key` and run, numbered by first appearance."""
+        codes: dict[tuple, int] = {}
+        params = {k: grid.value(k) for k in grid.columns}
+        return np.array([codes.setdefault(_group_key(_point_scenario(params, i))
+                                          + (params["tag_run"][i],), len(codes))
+                         for i in range(len(grid))], dtype=np.int64)
+
+    def __call__(self, params: Mapping[str, np.ndarray]) -> dict:
+        members = [_point_scenario(params, i) for i in range(len(params["tag_run"]))]
+        run = str(params["tag_run"][0])
+        key = _group_key(members[0])
+        robot = PRESETS[key[0]].params
+        if run == "single":  # [without, with] initial error per scenario
+            ref = circle(radius=[s["radius"] for s in members for _ in range(2)],
+                         speed=[s["speed"] for s in members for _ in range(2)])
+            e0 = np.array([e for _ in members for e in ((0.0, 0.0, 0.0), PAPER_INITIAL_ERROR)])
+        else:
+            forms, e_form = [], []
+            for s in members:
+                for base in ((0.0, 0.0, 0.0), PAPER_INITIAL_ERROR):
+                    forms.append(_formation(s))
+                    e_form.append(_formation_error(s, forms[-1], base))
+            ref, e0 = StackedReference(*forms), np.concatenate(e_form)
+        per = _RUNS[run]
         state0 = ref(0.0)
         eta_ref = wheel_speeds(state0.v, state0.w, robot)
         rest = np.repeat([s["start"] == "rest" for s in members], per)
-        eta0 = np.where(rest[:, None], 0.0, eta_ref)
         if key[-1] == "pdc":
             # one design for the group's circle, whose formation holds every velocity
-            ctrl = _pdc_controller(key[0], key[-2], forms[0])
+            ctrl = _pdc_controller(key[0], key[-2], _formation(members[0]))
         else:
             ctrl = Kanayama(np.repeat([kanayama_gains(s) for s in members], per, axis=0))
-        m = simulate(ref, ctrl, initial_error=e0, initial_wheel_speeds=eta0, **common)
-        out.append(m.values)
-    rows = []
-    for k, s in enumerate(members):
-        values = {}
+        return dict(reference=ref, controller=ctrl, initial_error=e0,
+                    initial_wheel_speeds=np.where(rest[:, None], 0.0, eta_ref), robot=robot,
+                    pid=pid_gains(key[1], derivative_filter=key[2]), t_final=self.t_final,
+                    dt=self.dt, wheel_limit_policy=key[3])
+
+
+@dataclass(frozen=True)
+class TargetValues:
+    """The sweep's measure for :func:`evaluate`: every target's value of each point (the
+    maximum over the claim's robots), NaN for the targets of the other run."""
+
+    record: ClassVar[str] = "metrics"
+    columns: ClassVar[tuple[str, ...]] = tuple(t.key for t in TARGETS)
+
+    def __call__(self, result, params: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        run = str(params["tag_run"][0])
+        per, n = _RUNS[run], len(params["tag_run"])
+        out = {}
         for t in TARGETS:
-            src, per, offset = {
-                "single_no_initial_error": (out[0], 2, 0),
-                "single_initial_error": (out[0], 2, 1),
-                "formation_no_initial_error": (out[1], 6, 0),
-                "formation_initial_error": (out[1], 6, 3),
-            }[t.run]
-            # robot order within a run: leader, F1, F2 (a single run is the "leader")
-            idx = {"leader": 0, "F1": 1, "F2": 2}
-            vals = [src[t.claim.metric][per * k + offset + idx[r]] for r in t.claim.robots]
-            values[t.key] = float(np.max(vals))
-        rows.append(dict(scenario=s, status="ok", values=values))
-    return rows
+            point_run, offset = _OFFSETS[t.run]
+            col = np.full(n, math.nan)
+            if point_run == run:
+                metric = result.values[t.claim.metric]
+                for k in range(n):
+                    col[k] = float(np.max([metric[per * k + offset + _ROBOT_INDEX[r]]
+                                           for r in t.claim.robots]))
+            out[t.key] = col
+        return out
 
 
-def _failed(s: dict, status: str) -> dict:
-    return dict(scenario=s, status=status, values={t.key: math.nan for t in TARGETS})
+def _status(failure) -> str:
+    """A row's status from a failed point's :class:`~formation_lib.studies.sweep.ChunkFailure`.
+
+    Divergence, an infeasible PDC design and a refused scenario (e.g. a circle whose nominal
+    wheel speeds exceed the limit) are results of the search; any other error is a bug.
+    """
+    if "SimulationDiverged" in failure.kinds:
+        return f"diverged: {failure.message}"
+    if "LmiError" in failure.kinds or "ValueError" in failure.kinds:
+        return f"infeasible: {failure.message.splitlines()[0][:120]}"
+    raise RuntimeError(f"calibration: a scenario raised {failure.error_type}: "
+                       f"{failure.message}\n{failure.traceback}")
 
 
 def evaluate(scenarios: Sequence[Mapping[str, object]], *, t_final: float = 60.0,
              dt: float = 1e-3, progress: bool = False) -> list[dict]:
     """Run every scenario (single robot and formation, with and without initial error).
+
+    One :func:`~formation_lib.studies.sweep.sweep` of two points per scenario (its single
+    robot and its formation, :class:`CalibrationScenarios`, :class:`TargetValues`), one chunk
+    per group; a chunk that diverges or is refused is rerun one point at a time, so that one
+    bad scenario costs only itself.
 
     Parameters
     ----------
@@ -391,7 +462,7 @@ def evaluate(scenarios: Sequence[Mapping[str, object]], *, t_final: float = 60.0
     t_final, dt : float
         Duration and RK4 step of every run [s] (the notebooks' 60 s and 1 ms by default).
     progress : bool
-        One line per group to stderr.
+        One line per chunk to stderr.
 
     Returns
     -------
@@ -400,39 +471,38 @@ def evaluate(scenarios: Sequence[Mapping[str, object]], *, t_final: float = 60.0
         ``"diverged: ..."`` or ``"infeasible: ..."``) and ``values`` (target key -> the claim's
         metric, the maximum over the claim's robots; NaN when the run failed).
     """
-    from formation_lib.control.lmi import LmiError
-
     checked = [check_scenario(s) for s in scenarios]
-    groups: dict[tuple, list[int]] = {}
-    for i, s in enumerate(checked):
-        groups.setdefault(_group_key(s), []).append(i)
-    rows: list[dict | None] = [None] * len(checked)
+    if not checked:
+        return []
+    columns = {f"tag_{k}": [s[k] for s in checked for _ in _RUNS] for k in SCENARIO_KEYS}
+    columns["tag_run"] = [run for _ in checked for run in _RUNS]
     started = _time.perf_counter()
-    for g, (key, idx) in enumerate(groups.items(), 1):
-        members = [checked[i] for i in idx]
-        try:
-            got = _run_group(key, members, t_final, dt)
-        except LmiError as exc:
-            if not key[-1] == "pdc":
-                raise
-            got = [_failed(s, f"infeasible: {str(exc).splitlines()[0][:120]}") for s in members]
-        except (SimulationDiverged, ValueError):
-            # one scenario ruins its batch (it diverges, or the simulator refuses it, e.g. a
-            # circle whose nominal wheel speeds exceed the limit): rerun them one at a time
-            got = []
-            for s in members:
-                try:
-                    got += _run_group(key, [s], t_final, dt)
-                except SimulationDiverged as exc:
-                    got.append(_failed(s, f"diverged: {exc}"))
-                except (LmiError, ValueError) as exc:
-                    got.append(_failed(s, f"infeasible: {str(exc).splitlines()[0][:120]}"))
-        for i, row in zip(idx, got, strict=True):
-            rows[i] = row
-        if progress:
-            print(f"calibration: group {g}/{len(groups)} ({len(idx)} scenarios), "
-                  f"{_time.perf_counter() - started:.1f} s", file=sys.stderr)
-    return rows  # type: ignore[return-value]
+
+    def report(done: int, total: int) -> None:
+        print(f"calibration: chunk {done}/{total}, {_time.perf_counter() - started:.1f} s",
+              file=sys.stderr)
+
+    result = sweep(SweepGrid.points(columns), measure=TargetValues(),
+                   builder=CalibrationScenarios(t_final=t_final, dt=dt), chunk_size=None,
+                   on_error="report", retry=(SimulationDiverged, ValueError),
+                   progress=report if progress else False)
+    failed = {}
+    for f in result.failures:
+        for point in f.points:
+            failed.setdefault(int(point), f)
+    table = result.table.set_index("point")
+    rows = []
+    for i, s in enumerate(checked):
+        single, formation = 2 * i, 2 * i + 1
+        failure = failed.get(single) or failed.get(formation)
+        if failure is not None:
+            rows.append(dict(scenario=s, status=_status(failure),
+                             values={t.key: math.nan for t in TARGETS}))
+            continue
+        values = {t.key: float(table.at[single if _OFFSETS[t.run][0] == "single"
+                                        else formation, t.key]) for t in TARGETS}
+        rows.append(dict(scenario=s, status="ok", values=values))
+    return rows
 
 
 def assess(row: Mapping[str, object]) -> dict:

@@ -85,18 +85,28 @@ they agree with a call of other batch size to round-off (vectorised ufuncs), whi
 tests compare a sweep with direct calls to the engine's tolerance and a sweep with itself on a
 cluster bit for bit.
 
+Other scenarios
+---------------
+What a chunk simulates is a :class:`ScenarioBuilder` (``sweep(grid, builder=...)``): which
+points share a call (``groups``) and the call's arguments. The default,
+:class:`CircleScenarios`, is the table above; a study with scenarios of its own (the
+calibration's single robots and formations, :mod:`formation_lib.studies.calibration`) reads its
+``tag_*`` columns, and its measure reduces each point's robots to its values.
+
 Failures, persistence, resuming
 -------------------------------
 A chunk whose call raises (e.g. :class:`~formation_lib.sim.result.SimulationDiverged`) is recorded
 as a :class:`ChunkFailure` with its points' parameters and the message; the other chunks run on
-and are kept. ``on_error="raise"`` (default) raises :class:`SweepError` at the end, carrying the
-result (``exc.result``); ``on_error="report"`` returns it. With ``store=folder`` every chunk is
-written as it arrives to ``folder/chunk-NNNNNN.parquet`` (parameters and metrics of its points;
-written under a temporary name in the same folder, then renamed, so a reader never sees half a
-file), and the folder's ``_manifest.json`` holds the sweep's fingerprint (SHA-256 of the grid's
-columns, ``chunk_size``, the measure, the engine and the library version). A sweep given a
-store that holds chunks computes only the missing ones (failed chunks are retried) and refuses
-a store written for another sweep.
+and are kept. With ``retry=(exception classes)`` a chunk that raises one of them is rerun one
+point at a time, so that one bad point costs only itself (a failure per point that fails
+alone; such a chunk is not stored). ``on_error="raise"`` (default) raises :class:`SweepError`
+at the end, carrying the result (``exc.result``); ``on_error="report"`` returns it. With
+``store=folder`` every chunk is written as it arrives to ``folder/chunk-NNNNNN.parquet``
+(parameters and metrics of its points; written under a temporary name in the same folder, then
+renamed, so a reader never sees half a file), and the folder's ``_manifest.json`` holds the
+sweep's fingerprint (SHA-256 of the grid's columns, ``chunk_size``, the measure, the engine and
+the library version). A sweep given a store that holds chunks computes only the missing ones
+(failed chunks are retried) and refuses a store written for another sweep.
 
 Where it runs
 -------------
@@ -120,11 +130,20 @@ dense view is one call away, ``table.set_index([...]).to_xarray()``.
 
 from __future__ import annotations
 
-from formation_lib.studies.sweep.chunks import ChunkFailure, ChunkTask, plan_chunks, run_chunk
+from formation_lib.studies.sweep.chunks import (
+    ChunkFailure,
+    ChunkTask,
+    CircleScenarios,
+    RetriedChunk,
+    ScenarioBuilder,
+    plan_chunks,
+    run_chunk,
+)
 from formation_lib.studies.sweep.grid import FORMAT, PARAMETERS, Parameter, SweepGrid
 from formation_lib.studies.sweep.measures import Measure, TrackingMetrics
 from formation_lib.studies.sweep.results import SweepError, SweepResult
 from formation_lib.studies.sweep.runners import sweep
 
 __all__ = ["PARAMETERS", "Parameter", "SweepGrid", "Measure", "TrackingMetrics", "ChunkFailure",
-           "ChunkTask", "SweepResult", "SweepError", "sweep", "plan_chunks", "run_chunk", "FORMAT"]
+           "ChunkTask", "SweepResult", "SweepError", "sweep", "plan_chunks", "run_chunk", "FORMAT",
+           "ScenarioBuilder", "CircleScenarios", "RetriedChunk"]

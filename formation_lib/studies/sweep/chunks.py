@@ -1,5 +1,11 @@
 """Chunks: the points of a grid cut into simulate calls (deterministic), and one chunk's run
-(:func:`run_chunk`, the function a Dask task runs)."""
+(:func:`run_chunk`, the function a Dask task runs, with its one-point-at-a-time retry).
+
+What a chunk simulates is a *scenario builder* (:class:`ScenarioBuilder`): which points can
+share one call, and the call's arguments. The default, :class:`CircleScenarios`, reads the
+parameters of :data:`~formation_lib.studies.sweep.grid.PARAMETERS` (one robot per point on a
+circle); a study with scenarios of its own (e.g. the calibration's formations) gives a builder
+that reads its ``tag_*`` columns."""
 
 from __future__ import annotations
 
@@ -7,9 +13,11 @@ import math
 import traceback
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
+from formation_lib.control.custom import CustomLaw
 from formation_lib.control.kanayama import Kanayama, KanayamaGains
 from formation_lib.control.pid import PidGains
 from formation_lib.reference.curves import circle
@@ -21,17 +29,41 @@ from formation_lib.studies.sweep.grid import (
     _ROBOT_FIELDS,
     PARAMETERS,
     SweepGrid,
+    _per_robot_rows,
     _robot_params,
+    controller_rows,
 )
 
-__all__ = ["ChunkTask", "ChunkFailure", "plan_chunks", "run_chunk"]
+__all__ = ["ScenarioBuilder", "CircleScenarios", "ChunkTask", "ChunkFailure", "RetriedChunk",
+           "plan_chunks", "run_chunk"]
+
+
+class ScenarioBuilder(Protocol):
+    """How a sweep's points become simulate calls (a picklable, frozen dataclass at module
+    level, so that its ``repr`` identifies it in the store's fingerprint).
+
+    * ``groups(grid) -> ndarray of int (n_points,)``: equal codes for points that can share one
+      call, groups numbered by first appearance;
+    * ``__call__(params) -> dict``: the arguments of :func:`~formation_lib.sim.simulate.simulate`
+      for a chunk's points (``reference`` and ``controller`` included; ``record``, ``engine``
+      and ``seed`` are the sweep's); ``params`` maps every parameter and tag column to its
+      array for the chunk's points. A point may be several robots (the measure knows how many).
+    """
+
+    def groups(self, grid: SweepGrid) -> np.ndarray:
+        ...
+
+    def __call__(self, params: Mapping[str, np.ndarray]) -> dict:
+        ...
 
 
 @dataclass(frozen=True, eq=False)
 class ChunkTask:
     """Everything one chunk needs, picklable (what a Dask task carries).
 
-    ``params`` maps every parameter to its array for the chunk's points (shape (n,)).
+    ``params`` maps every parameter (and tag column) to its array for the chunk's points
+    (shape (n,)). ``retry``: exception classes after which the chunk is rerun one point at a
+    time (:func:`run_chunk`).
     """
 
     index: int
@@ -41,6 +73,8 @@ class ChunkTask:
     engine: str
     measure: object
     threads: int | None
+    builder: ScenarioBuilder | None = None
+    retry: tuple = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,6 +93,9 @@ class ChunkFailure:
     message : str
         ``str(exception)``.
     traceback : str
+    kinds : tuple of str
+        Names of the exception class and its bases (``type(exc).__mro__``), so that a caller
+        can tell a ``ValueError`` subclass from another error without the class itself.
     """
 
     chunk: int
@@ -67,6 +104,7 @@ class ChunkFailure:
     error_type: str
     message: str
     traceback: str = ""
+    kinds: tuple = ()
 
     def __str__(self) -> str:
         p = self.parameters
@@ -82,14 +120,18 @@ def _group_codes(grid: SweepGrid) -> np.ndarray:
     import pandas as pd
 
     ctrl = grid.value("controller")
-    lmi = np.asarray(ctrl != "kanayama")
+    # the designs made for the point's circle; a controller object is used as given
+    lmi = np.array([isinstance(c, str) and c != "kanayama" for c in ctrl], dtype=bool)
     codes = []
     for name in grid.columns:
         if name.startswith("tag_"):
             continue
         p = PARAMETERS[name]
-        c = pd.factorize(pd.Series(list(grid.columns[name]) if grid.columns[name].dtype == object
-                                   else grid.columns[name]), sort=False)[0].astype(np.int64)
+        col = grid.columns[name]
+        if name == "controller":  # objects by identity (a law need not be hashable)
+            col = [c if isinstance(c, str) else f"object {id(c)}" for c in col]
+        c = pd.factorize(pd.Series(list(col) if isinstance(col, list) or col.dtype == object
+                                   else col), sort=False)[0].astype(np.int64)
         if p.per_robot and name in ("radius", "speed"):
             codes.append(np.where(lmi, c + 1, 0))  # the LMI designs are made for the circle
         elif not p.per_robot:
@@ -102,16 +144,18 @@ def _group_codes(grid: SweepGrid) -> np.ndarray:
     return order[inverse.ravel()]
 
 
-def plan_chunks(grid: SweepGrid, chunk_size: int | None = 1000) -> list[tuple[np.ndarray, int]]:
+def plan_chunks(grid: SweepGrid, chunk_size: int | None = 1000,
+                builder: ScenarioBuilder | None = None) -> list[tuple[np.ndarray, int]]:
     """The chunks of ``grid``: ``(point indices, position in its group)`` in run order.
 
-    See the module docstring (Chunking). ``chunk_size`` None gives one chunk per group.
+    See the module docstring (Chunking). ``chunk_size`` None gives one chunk per group; the
+    groups are ``builder.groups(grid)`` (default :class:`CircleScenarios`).
     """
     if chunk_size is not None and (isinstance(chunk_size, bool) or not isinstance(
             chunk_size, int | np.integer) or chunk_size < 1):
         raise ValueError(f"chunk_size must be an integer >= 1 or None (one chunk per batch "
                          f"group), got {chunk_size!r}")
-    codes = _group_codes(grid)
+    codes = (builder or CircleScenarios()).groups(grid)
     order = np.argsort(codes, kind="stable")
     bounds = np.flatnonzero(np.diff(codes[order])) + 1
     out = []
@@ -123,7 +167,22 @@ def plan_chunks(grid: SweepGrid, chunk_size: int | None = 1000) -> list[tuple[np
 
 
 def _task_params(grid: SweepGrid, points: np.ndarray) -> dict[str, np.ndarray]:
-    return {name: grid.value(name, points) for name in PARAMETERS}
+    """Every parameter and tag column at ``points``, and ``controller_row`` (each point's row
+    of its controller object's per-robot parameters, :func:`~.grid.controller_rows`)."""
+    tags = [name for name in grid.columns if name.startswith("tag_")]
+    out = {name: grid.value(name, points) for name in (*PARAMETERS, *tags)}
+    out["controller_row"] = controller_rows(grid, points)
+    return out
+
+
+def _controller_object(controller, rows: np.ndarray):
+    """A controller object for a chunk: its per-robot rows at the chunk's points (as given
+    when it has one set for every robot)."""
+    if _per_robot_rows(controller) in (None, 1):
+        return controller
+    if isinstance(controller, CustomLaw):
+        return CustomLaw(controller.func, controller.params[rows])
+    return Kanayama(controller.gain_array[rows])  # _per_robot_rows knows these two
 
 
 def _chunk_seed(seed: int, position: int):
@@ -142,7 +201,9 @@ def _scenario(params: Mapping[str, np.ndarray]) -> dict:
     speed = params["speed"].astype(float)
     reference = circle(radius=radius, speed=speed)
     name = one("controller")
-    if name == "kanayama":
+    if not isinstance(name, str):
+        law = _controller_object(name, params["controller_row"])
+    elif name == "kanayama":
         given = np.stack([params[g].astype(float) for g in _GAINS], axis=1)
         if np.isnan(given).all():
             law = Kanayama()
@@ -174,9 +235,63 @@ def _scenario(params: Mapping[str, np.ndarray]) -> dict:
                 initial_wheel_speeds=str(one("initial_wheel_speeds")))
 
 
+@dataclass(frozen=True)
+class CircleScenarios:
+    """The default scenario builder: one robot per point on its circle, the parameters of
+    :data:`~formation_lib.studies.sweep.grid.PARAMETERS` (module docstring of
+    :mod:`formation_lib.studies.sweep`: Chunking)."""
+
+    def groups(self, grid: SweepGrid) -> np.ndarray:
+        """:func:`_group_codes`: what one simulate call cannot batch."""
+        return _group_codes(grid)
+
+    def __call__(self, params: Mapping[str, np.ndarray]) -> dict:
+        return _scenario(params)
+
+
+@dataclass(frozen=True, eq=False)
+class RetriedChunk:
+    """What :func:`run_chunk` returns for a chunk rerun one point at a time: the frame of the
+    points that ran (``point`` then the measure's columns) and a ``(point, error type,
+    message, traceback, kinds)`` tuple per point that failed alone."""
+
+    frame: object
+    failures: tuple
+
+
+def _failure(exc: BaseException) -> tuple:
+    return (type(exc).__name__, str(exc), traceback.format_exc(),
+            tuple(c.__name__ for c in type(exc).__mro__))
+
+
+def _measured(task: ChunkTask, points: np.ndarray, params: Mapping[str, np.ndarray]):
+    import pandas as pd
+
+    kw = (task.builder or CircleScenarios())(params)
+    noise = np.asarray(kw.get("wheel_speed_noise", 0.0))
+    seed = np.random.default_rng(task.seed) if np.any(noise > 0) else None
+    result = simulate(kw.pop("reference"), kw.pop("controller"), record=task.measure.record,
+                      engine=task.engine, seed=seed, **kw)
+    values = task.measure(result, params)
+    n = len(points)
+    frame = {"point": np.asarray(points, dtype=np.int64)}
+    for col in task.measure.columns:
+        v = np.asarray(values[col])
+        if v.shape != (n,):
+            raise ValueError(f"measure {task.measure!r} returned shape {v.shape} for "
+                             f"{col!r}; expected ({n},), one value per point")
+        frame[col] = v
+    return pd.DataFrame(frame)
+
+
 def run_chunk(task: ChunkTask):
     """Simulate and measure one chunk: a pandas DataFrame (``point`` then the measure's
-    columns), or a ``(error type, message, traceback)`` tuple if it raised.
+    columns), or a ``(error type, message, traceback, kinds)`` tuple if it raised.
+
+    When it raised one of ``task.retry`` and holds more than one point, every point is rerun
+    alone (one point that diverges or is refused then costs only itself) and a
+    :class:`RetriedChunk` is returned. A retried point draws its noise as the first robot of
+    a call (``wheel_speed_noise``; the stream of robot 0).
 
     The function a Dask task runs; in-process sweeps call it directly.
     """
@@ -185,20 +300,18 @@ def run_chunk(task: ChunkTask):
     if task.threads is not None:
         engine.MAX_THREADS = task.threads  # this worker process runs one engine thread a task
     try:
-        kw = _scenario(task.params)
-        noise = kw["wheel_speed_noise"]
-        seed = np.random.default_rng(task.seed) if np.any(noise > 0) else None
-        result = simulate(kw.pop("reference"), kw.pop("controller"), record=task.measure.record,
-                          engine=task.engine, seed=seed, **kw)
-        values = task.measure(result, task.params)
-        n = len(task.points)
-        frame = {"point": np.asarray(task.points, dtype=np.int64)}
-        for col in task.measure.columns:
-            v = np.asarray(values[col])
-            if v.shape != (n,):
-                raise ValueError(f"measure {task.measure!r} returned shape {v.shape} for "
-                                 f"{col!r}; expected ({n},), one value per point")
-            frame[col] = v
-        return pd.DataFrame(frame)
+        return _measured(task, task.points, task.params)
     except Exception as exc:  # reported with the chunk's parameters; the sweep goes on
-        return (type(exc).__name__, str(exc), traceback.format_exc())
+        if not (len(task.points) > 1 and task.retry and isinstance(exc, task.retry)):
+            return _failure(exc)
+    frames, failures = [], []
+    for i, point in enumerate(task.points):
+        try:
+            frames.append(_measured(task, task.points[i:i + 1],
+                                    {k: v[i:i + 1] for k, v in task.params.items()}))
+        except Exception as exc:
+            failures.append((int(point), *_failure(exc)))
+    frame = (pd.concat(frames, ignore_index=True) if frames
+             else pd.DataFrame({"point": np.zeros(0, dtype=np.int64),
+                                **{c: np.zeros(0) for c in task.measure.columns}}))
+    return RetriedChunk(frame=frame, failures=tuple(failures))

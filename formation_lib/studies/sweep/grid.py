@@ -17,13 +17,15 @@ import numpy as np
 
 from formation_lib._array import is_real
 from formation_lib.checks import Bounds
-from formation_lib.control.kanayama import KanayamaGains
+from formation_lib.control.custom import CustomLaw
+from formation_lib.control.kanayama import Kanayama, KanayamaGains
 from formation_lib.control.pid import PidGains
 from formation_lib.paper import SCENARIO
 from formation_lib.robot.params import RobotParams
 from formation_lib.sim.spec import RunSpec
 
-__all__ = ["FORMAT", "PARAMETERS", "SWEEP_DEFAULTS", "Parameter", "SweepGrid"]
+__all__ = ["FORMAT", "PARAMETERS", "SWEEP_DEFAULTS", "Parameter", "SweepGrid", "controller_label",
+           "controller_rows"]
 
 FORMAT = "formation_lib.studies.sweep/1"
 """Version of the store layout and fingerprint (part of every fingerprint)."""
@@ -121,9 +123,11 @@ def _parameters() -> dict[str, Parameter]:
     for comp, u in (("e_x0", "m"), ("e_y0", "m"), ("e_theta0", "rad")):
         add(comp, 0.0, "float", u, True, "a finite number", f"initial posture error "
             f"{comp[:-1]} (eq. 10)", _finite)
-    add("controller", "kanayama", "str", "", False, f"one of {CONTROLLERS}",
+    add("controller", "kanayama", "str", "", False, f"one of {CONTROLLERS}, or a controller "
+        "object (formation_lib.custom_law(...), a Kanayama(...), make_controller(...))",
         "kinematic law (formation_lib.studies.experiments.resolve_controller; the LMI designs are "
-        "made for the point's circle)", None)
+        "made for the point's circle; an object is used as given, a custom_law's or Kanayama's "
+        "per-robot rows one per point that uses it, in grid order)", None)
     defaults = KanayamaGains()
     for g in _GAINS:
         u, bounds = _metadata(KanayamaGains, g)
@@ -261,15 +265,60 @@ def _column(name: str, values) -> np.ndarray:
     else:
         choices = _choices(name)
         for i, v in enumerate(seq):
+            if name == "controller" and _is_controller_object(v):
+                continue
             if not isinstance(v, str) or v not in choices:
                 raise _refuse(name, i, v, p.accepted)
-        out = np.array(seq, dtype=object)
+        out = np.empty(len(seq), dtype=object)
+        out[:] = seq if seq else []
         bad = np.zeros(len(seq), dtype=bool)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise _refuse(name, i, seq[i], p.accepted)
     out.flags.writeable = False
     return out
+
+
+def _is_controller_object(value) -> bool:
+    """A controller a sweep takes as given: callable ``(t, error, ref)``, not a name."""
+    return callable(value) and not isinstance(value, str | type)
+
+
+def _per_robot_rows(controller) -> int | None:
+    """Rows of a controller object's per-robot parameters (None: one set for every robot)."""
+    if isinstance(controller, CustomLaw):
+        return controller.params.shape[0] if controller.per_robot else None
+    if isinstance(controller, Kanayama) and controller.gain_array.shape[0] > 1:
+        return controller.gain_array.shape[0]
+    return None
+
+
+def controller_label(value) -> str:
+    """What the table, the store and the fingerprint say for a ``controller`` entry: the name,
+    or for an object its ``repr`` (a custom law's with a digest of its function's code and
+    parameters, so that a store is not resumed with another law of the same name)."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, CustomLaw):
+        code = getattr(value.func, "__code__", None)
+        h = hashlib.sha256(np.ascontiguousarray(value.params).tobytes())
+        if code is not None:
+            h.update(code.co_code + repr(code.co_consts).encode())
+        return f"{value!r} [{h.hexdigest()[:12]}]"
+    return repr(value)
+
+
+def controller_rows(grid: SweepGrid, points: np.ndarray | None = None) -> np.ndarray:
+    """For each point, its row in its controller object's per-robot parameters (the rank of the
+    point among the grid's points with that object), -1 for a named controller."""
+    ctrl = grid.value("controller")
+    rows = np.full(len(ctrl), -1, dtype=np.int64)
+    seen: dict[int, int] = {}
+    for i, v in enumerate(ctrl):
+        if not isinstance(v, str):
+            rows[i] = seen.get(id(v), 0)
+            seen[id(v)] = rows[i] + 1
+    return rows if points is None else rows[points]
 
 
 def _tag_column(name: str, values) -> np.ndarray:
@@ -460,7 +509,9 @@ class SweepGrid:
         """The grid as a pandas DataFrame (one row per point, index ``point``)."""
         import pandas as pd
 
-        frame = pd.DataFrame({k: _frame_column(v) for k, v in self.columns.items()})
+        frame = pd.DataFrame({k: _frame_column(np.array([controller_label(c) for c in v],
+                                                        dtype=object) if k == "controller"
+                                               else v) for k, v in self.columns.items()})
         frame.index.name = "point"
         return frame
 
@@ -473,7 +524,8 @@ class SweepGrid:
             col = self.columns[name]
             h.update(name.encode() + b"\0" + str(col.dtype).encode() + b"\0")
             if col.dtype == object:
-                h.update(json.dumps([str(v) for v in col]).encode())
+                h.update(json.dumps([controller_label(v) if name == "controller" else str(v)
+                                     for v in col]).encode())
             else:
                 h.update(np.ascontiguousarray(col).tobytes())
         return h.hexdigest()
@@ -517,15 +569,25 @@ def _check_points(grid: SweepGrid) -> None:
                          "with dynamics = False; the noise is on the wheel speeds the dynamic "
                          "controller measures (wheel_speed_noise accepts 0 without dynamics)")
     ctrl = grid.value("controller")
+    named_kanayama = np.array([isinstance(c, str) and c == "kanayama" for c in ctrl])
     for g in _GAINS:
         if g in grid.columns:
-            bad = ~np.isnan(grid.columns[g]) & (ctrl != "kanayama")
+            bad = ~np.isnan(grid.columns[g]) & ~named_kanayama
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])
                 raise ValueError(f"SweepGrid: point {i} gives {g} = {float(grid.columns[g][i])!r} "
                                  f"with controller = {ctrl[i]!r}; {g} accepts a value only "
                                  "with controller 'kanayama' (None otherwise; build such grids "
                                  "as a sum of a kanayama grid and another)")
+    objects = {id(c): c for c in ctrl if not isinstance(c, str)}
+    for key, c in objects.items():
+        rows = _per_robot_rows(c)
+        uses = np.flatnonzero([id(v) == key for v in ctrl])
+        if rows is not None and rows not in (1, len(uses)):
+            raise ValueError(f"SweepGrid: controller {controller_label(c)} has {rows} per-robot "
+                             f"parameter rows for the {len(uses)} points that use it (first "
+                             f"point {int(uses[0])}); controller accepts one row per point "
+                             "that uses it (in grid order), one row, or one set for every robot")
     for prefix in ("robot_", "model_"):
         names = [f"{prefix}{f}" for f in _ROBOT_FIELDS]
         if not any(n in grid.columns for n in names):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,9 @@ from formation_lib.sim.spec import ENGINES
 from formation_lib.studies.sweep.chunks import (
     ChunkFailure,
     ChunkTask,
+    CircleScenarios,
+    RetriedChunk,
+    ScenarioBuilder,
     _chunk_seed,
     _task_params,
     plan_chunks,
@@ -35,8 +39,10 @@ def _engine_name(engine: str) -> str:
 def sweep(grid: SweepGrid, *, measure: Measure | None = None, chunk_size: int | None = 1000,
           engine: str = "auto", client=None, scheduler_address: str | None = None,
           store: str | os.PathLike | None = None, on_error: str = "raise",
-          progress: bool = False, threads_per_task: int | None = 1,
-          timeout: float | None = None) -> SweepResult:
+          progress: bool | Callable[[int, int], object] = False,
+          threads_per_task: int | None = 1, timeout: float | None = None,
+          builder: ScenarioBuilder | None = None,
+          retry: tuple[type[BaseException], ...] = ()) -> SweepResult:
     """Run every point of ``grid``, chunk by chunk; return the table of parameters and metrics.
 
     Parameters
@@ -62,8 +68,9 @@ def sweep(grid: SweepGrid, *, measure: Measure | None = None, chunk_size: int | 
     on_error : {"raise", "report"}
         After every chunk has run: raise :class:`SweepError` if any failed (the result rides
         on it), or return the result with its ``failures``.
-    progress : bool
-        A tqdm progress bar over the chunks to compute.
+    progress : bool or callable
+        True: a tqdm progress bar over the chunks to compute; a callable: called as
+        ``progress(done, total)`` after each chunk computed.
     threads_per_task : int or None
         Engine threads per chunk on a cluster (default 1: the workers are the parallelism;
         None leaves the engine's default, all the worker's cores). In-process runs use the
@@ -72,6 +79,14 @@ def sweep(grid: SweepGrid, *, measure: Measure | None = None, chunk_size: int | 
         On a cluster: seconds to connect and, then, for all chunks to finish; on expiry the
         remaining tasks are cancelled and :class:`TimeoutError` is raised (the chunks stored
         so far stay stored).
+    builder : ScenarioBuilder, optional
+        What a chunk simulates and which points share a chunk (default
+        :class:`~formation_lib.studies.sweep.chunks.CircleScenarios`: one robot per point, the
+        parameters of :data:`PARAMETERS`).
+    retry : tuple of exception classes
+        A chunk of several points that raises one of these is rerun one point at a time; the
+        points that fail alone are the failures (one :class:`ChunkFailure` each) and the others
+        are in the table. Such a chunk is not stored (a resumed sweep computes it again).
 
     Returns
     -------
@@ -94,6 +109,13 @@ def sweep(grid: SweepGrid, *, measure: Measure | None = None, chunk_size: int | 
         raise ValueError(f"measure must be callable with 'record' and 'columns' attributes "
                              f"(the Measure protocol), got {measure!r}")
     engine = _engine_name(engine)
+    builder = CircleScenarios() if builder is None else builder
+    if not (callable(builder) and callable(getattr(builder, "groups", None))):
+        raise ValueError(f"builder must be callable with a 'groups' method (the ScenarioBuilder "
+                         f"protocol), got {builder!r}")
+    if not (isinstance(retry, tuple) and all(isinstance(c, type) and issubclass(
+            c, BaseException) for c in retry)):
+        raise ValueError(f"retry must be a tuple of exception classes, got {retry!r}")
     if on_error not in ("raise", "report"):
         raise ValueError(f"on_error must be 'raise' or 'report', got {on_error!r}")
     if client is not None and scheduler_address is not None:
@@ -107,9 +129,12 @@ def sweep(grid: SweepGrid, *, measure: Measure | None = None, chunk_size: int | 
                          f"{threads_per_task!r}")
     if timeout is not None and not (is_real(timeout) and timeout > 0):
         raise ValueError(f"timeout must be a number > 0 s or None, got {timeout!r}")
-    chunks = plan_chunks(grid, chunk_size)
-    fingerprint = grid.fingerprint(chunk_size=chunk_size, engine=engine, measure=repr(measure),
-                                   record=measure.record, version=__version__)
+    chunks = plan_chunks(grid, chunk_size, builder)
+    settings = dict(chunk_size=chunk_size, engine=engine, measure=repr(measure),
+                    record=measure.record, version=__version__)
+    if not isinstance(builder, CircleScenarios):  # the default's fingerprint as before
+        settings.update(builder=repr(builder), retry=[c.__qualname__ for c in retry])
+    fingerprint = grid.fingerprint(**settings)
     grid_frame = grid.to_frame()
 
     store_path = None if store is None else Path(store)
@@ -136,24 +161,34 @@ def sweep(grid: SweepGrid, *, measure: Measure | None = None, chunk_size: int | 
         params = _task_params(grid, points)
         return ChunkTask(index=index, points=points, params=params,
                          seed=_chunk_seed(int(params["seed"][0]), position), engine=engine,
-                         measure=measure, threads=threads)
+                         measure=measure, threads=threads, builder=builder, retry=retry)
+
+    def failed(index: int, points: np.ndarray, outcome: tuple) -> None:
+        failures.append(ChunkFailure(chunk=index, points=points,
+                                     parameters=grid_frame.iloc[points], error_type=outcome[0],
+                                     message=outcome[1], traceback=outcome[2],
+                                     kinds=tuple(outcome[3]) if len(outcome) > 3 else ()))
 
     def arrived(index: int, outcome) -> None:
-        points = chunks[index][0]
         if isinstance(outcome, tuple):
-            failures.append(ChunkFailure(chunk=index, points=points,
-                                         parameters=grid_frame.iloc[points], error_type=outcome[0],
-                                         message=outcome[1], traceback=outcome[2]))
+            failed(index, chunks[index][0], outcome)
             return
-        params = grid_frame.iloc[points].reset_index(drop=True)
+        partial = isinstance(outcome, RetriedChunk)
+        if partial:
+            for f in outcome.failures:
+                failed(index, np.array([f[0]], dtype=np.int64), f[1:])
+            outcome = outcome.frame
+        params = grid_frame.iloc[outcome["point"].to_numpy()].reset_index(drop=True)
         frame = pd.concat([outcome[["point"]].assign(chunk=np.int64(index)), params,
                            outcome.drop(columns="point")], axis=1)
-        if store_path is not None:
+        if store_path is not None and not partial:
             _write_chunk(store_path, index, frame, fingerprint)
         frames[index] = frame
 
     bar = None
-    if progress:
+    if callable(progress):
+        bar = _Report(progress, len(todo))
+    elif progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(todo), desc="sweep", unit="chunk")
@@ -184,6 +219,20 @@ def sweep(grid: SweepGrid, *, measure: Measure | None = None, chunk_size: int | 
     if on_error == "raise":
         result.raise_for_failures()
     return result
+
+
+class _Report:
+    """A progress callable behind the tqdm bar's ``update``/``close``."""
+
+    def __init__(self, func, total: int) -> None:
+        self.func, self.total, self.done = func, total, 0
+
+    def update(self) -> None:
+        self.done += 1
+        self.func(self.done, self.total)
+
+    def close(self) -> None:
+        pass
 
 
 def _run_on_cluster(todo, task, arrived, client, scheduler_address, timeout, bar) -> None:
