@@ -63,6 +63,21 @@ def test_objects_and_names_share_a_grid_and_the_fingerprint_names_the_law():
     assert frame["controller"].iloc[2] == "kanayama"
 
 
+def _plain(t, error, ref):
+    """A plain Python controller (t, error, ref) -> (v_d, w_d): Kanayama's default gains."""
+    return fl.Kanayama()(t, error, ref)
+
+
+def test_a_plain_callable_runs_on_numpy_and_is_labelled_by_its_code():
+    grid = SweepGrid.points(controller=[_plain] * 2, e_y0=[-0.4, 0.2], t_final=0.1, dt=2e-3)
+    table = sweep(grid).table  # engine "auto": the numpy loop for a plain callable
+    named = sweep(SweepGrid.points(e_y0=[-0.4, 0.2], t_final=0.1, dt=2e-3),
+                  engine="numpy").table
+    pd.testing.assert_frame_equal(_metrics(table), _metrics(named), check_exact=True)
+    # the label (and so a store's fingerprint) does not carry the function's address
+    assert table["controller"].iloc[0].startswith("test_sweep_objects._plain [")
+
+
 @pytest.mark.parametrize("build,match", [
     (lambda: SweepGrid.points(e_y0=E_Y0, controller=fl.custom_law(kanayama_law, GAINS[:3])),
      r"controller custom_law\(kanayama_law, params 3x3\).* has 3 per-robot parameter rows for "

@@ -16,7 +16,8 @@ name                     default          unit      meaning
 ``radius``, ``speed``    2.0, 0.5         m, m/s    clockwise reference circle (per robot)
 ``e_x0, e_y0, e_theta0`` 0, 0, 0          m, m, rad initial posture error, eq. (10) (per robot)
 ``controller``           ``"kanayama"``             ``"pdc"``, ``"kanayama-lmi"``,
-                                                    ``"kanayama"``, ``"paper-literal"``
+                                                    ``"kanayama"``, ``"paper-literal"``, or
+                                                    a controller object (below)
 ``kx, ky, ktheta``       None (2, 16, 8)  1/s, ...  Kanayama gains, eq. (12) (per robot;
                                                     ``controller="kanayama"`` only)
 ``robot_<f>``            RobotParams()    SI        the plant, ``f`` in R L d m_c m_w I_c I_w I_m
@@ -84,6 +85,20 @@ integrated independently, bit-identical to a call with the robot alone); on the 
 they agree with a call of other batch size to round-off (vectorised ufuncs), which is why the
 tests compare a sweep with direct calls to the engine's tolerance and a sweep with itself on a
 cluster bit for bit.
+
+Controller objects
+------------------
+A ``controller`` entry may be an object instead of a name: a user law
+(:func:`formation_lib.custom_law`), a built controller (``Kanayama(gains)``,
+``make_controller(...)``) or a plain Python callable ``(t, error, ref) -> (v_d, w_d)`` (the
+numpy loop). It is used as given; its per-robot rows (a ``custom_law``'s ``(n, k)`` params, a
+``Kanayama``'s ``(n, 3)`` gains) go one to each point that uses the object, in grid order, as
+the robots of a batch take them, so each chunk gets the rows of its points. A grid refuses an
+object whose row count is neither 1 nor its number of points, and Kanayama gain columns
+(``kx``, ...) beside an object. Points with one object share calls (grouped by identity); the
+table, the store and the fingerprint name an object by its ``repr`` and a digest of its code
+and parameters (:func:`~formation_lib.studies.sweep.grid.controller_label`), so that a store is
+resumed only by the same law.
 
 Other scenarios
 ---------------

@@ -295,17 +295,25 @@ def _per_robot_rows(controller) -> int | None:
 
 def controller_label(value) -> str:
     """What the table, the store and the fingerprint say for a ``controller`` entry: the name,
-    or for an object its ``repr`` (a custom law's with a digest of its function's code and
-    parameters, so that a store is not resumed with another law of the same name)."""
+    or for an object its ``repr`` with a digest of what it computes with (a custom law's or a
+    function's code and parameters, a Kanayama's gain rows), so that a store is resumed only by
+    the same law, not by another of the same name or an object at another address."""
     if isinstance(value, str):
         return value
+    func, data = value, b""
     if isinstance(value, CustomLaw):
-        code = getattr(value.func, "__code__", None)
-        h = hashlib.sha256(np.ascontiguousarray(value.params).tobytes())
-        if code is not None:
-            h.update(code.co_code + repr(code.co_consts).encode())
-        return f"{value!r} [{h.hexdigest()[:12]}]"
-    return repr(value)
+        func, data = value.func, np.ascontiguousarray(value.params).tobytes()
+    elif isinstance(value, Kanayama):
+        func, data = None, np.ascontiguousarray(value.gain_array).tobytes()
+    code = getattr(func, "__code__", None)
+    if code is None and not data:
+        return repr(value)
+    h = hashlib.sha256(data)
+    if code is not None:
+        h.update(code.co_code + repr(code.co_consts).encode())
+    shown = (f"{func.__module__}.{func.__qualname__}" if func is value and code is not None
+             else repr(value))
+    return f"{shown} [{h.hexdigest()[:12]}]"
 
 
 def controller_rows(grid: SweepGrid, points: np.ndarray | None = None) -> np.ndarray:
