@@ -37,6 +37,15 @@ case is ``converged`` when both steady errors are inside the box ``position_tol`
 the run stays finite but ends outside it, and ``diverged`` when the state becomes non-finite
 or leaves the physical envelope of :mod:`formation_lib.sim.envelope`
 (:class:`~formation_lib.sim.result.SimulationDiverged`, caught and reported).
+
+*Noisy cases are judged over several noise realisations.* One realisation's steady error is a
+random number: at 50 ms and 0.2 rad/s the heaviest plant's lies at about the 1 cm box, and a
+verdict from one draw flips with the seed. A noisy case (``sampled`` with noise > 0,
+``combined``) therefore runs ``noise_realisations`` robots in its batch, each with its own
+stream of :mod:`formation_lib.sim.noise` (realisation 0 is the robot a one-realisation study
+runs), and is ``converged`` only when every realisation is; its metrics and trace are those
+of the worst realisation (the largest steady error relative to the box) and
+:attr:`RobustnessCase.realisations` lists every realisation's steady position error.
 """
 
 from __future__ import annotations
@@ -180,6 +189,9 @@ class RobustnessCase:
         :func:`~formation_lib.analysis.metrics.tracking_metrics` of the run (nan when diverged).
     message : str
         The divergence message, or "".
+    realisations : tuple of float
+        Steady position error [m] of each noise realisation (module docstring), empty for a
+        noise-free or diverged case.
     """
 
     label: str
@@ -191,6 +203,7 @@ class RobustnessCase:
     status: str
     metrics: dict
     message: str = ""
+    realisations: tuple = ()
 
     @property
     def failed(self) -> bool:
@@ -252,7 +265,7 @@ def robustness_study(controllers: Sequence[str] = ("pdc", "kanayama"), *, spread
                      position_tol: float = 0.01, heading_tol: float = 0.01,
                      record_every: int = 10, model: RobotParams | None = None,
                      extra_plants: Sequence[Sequence[float]] = (),
-                     engine: str = "auto") -> RobustnessStudy:
+                     engine: str = "auto", noise_realisations: int = 8) -> RobustnessStudy:
     """Run every case of the module docstring for each controller.
 
     Parameters
@@ -294,6 +307,10 @@ def robustness_study(controllers: Sequence[str] = ("pdc", "kanayama"), *, spread
         As :func:`~formation_lib.sim.simulate.simulate`, for every case (the sampled and noisy
         ones run on the compiled scalar kernel with ``"auto"``; both engines draw the same
         noise stream, so they agree to round-off).
+    noise_realisations : int
+        Noise realisations a noisy case is judged over (>= 1; module docstring). Eight: a
+        case whose realisations straddle the box is then seen to (its verdict is every
+        realisation's), at the cost of eight robots per noise level in one batch.
 
     Returns
     -------
@@ -309,6 +326,7 @@ def robustness_study(controllers: Sequence[str] = ("pdc", "kanayama"), *, spread
     spread = _spread(spread)
     integer("n_sample", n_sample, low=0)
     integer("sweep_points", sweep_points, low=0)
+    integer("noise_realisations", noise_realisations, low=1)
     if sweep_points == 1:
         raise ValueError("sweep_points must be 0 (no sweeps) or >= 2, got 1")
     noise_levels = [float(s) for s in noise_levels]
@@ -336,17 +354,20 @@ def robustness_study(controllers: Sequence[str] = ("pdc", "kanayama"), *, spread
 
     cases, traces = [], {}
 
-    def add(kind, label, ctrl, factors, period, noise, metrics, message=""):
+    def add(kind, label, ctrl, factors, period, noise, metrics, message="", runs=()):
         status = ("diverged" if message else _status(metrics, position_tol, heading_tol))
         cases.append(RobustnessCase(label=label, controller=ctrl, kind=kind,
                                     factors=tuple(float(v) for v in factors),
                                     control_period=period, wheel_speed_noise=float(noise),
-                                    status=status, metrics=dict(metrics), message=message))
+                                    status=status, metrics=dict(metrics), message=message,
+                                    realisations=tuple(float(m["steady_position_error_m"])
+                                                       for m in runs)))
 
     def keep(label, res, i=0):
         traces[label] = (res.time, res.position_error[:, i], res.posture_error[:, i, 2],
                          res.wheel_speed[:, i])
 
+    box = (position_tol, heading_tol)
     plants = _mismatch_plants(controllers, mismatch, model, common, radius, speed, engine)
     for ctrl in controllers:
         law = resolve_controller(ctrl, ref)
@@ -359,17 +380,19 @@ def robustness_study(controllers: Sequence[str] = ("pdc", "kanayama"), *, spread
             add(kind, f"{ctrl} {suffix}", ctrl, f, None, 0.0, metrics, message)
         for period in control_periods:
             _sampled(add, keep, ctrl, law, model, np.ones(6), period, noise_levels, radius,
-                     speed, seed, common, "sampled", engine)
+                     speed, seed, common, "sampled", engine, noise_realisations, box)
         if combined and control_periods:
             for f in (1.0 - spread, 1.0 + spread):
                 _sampled(add, keep, ctrl, law, model, np.full(6, f), max(control_periods),
-                         [max(noise_levels)], radius, speed, seed, common, "combined", engine)
+                         [max(noise_levels)], radius, speed, seed, common, "combined", engine,
+                         noise_realisations, box)
     params = dict(controllers=list(controllers), spread=spread, n_sample=n_sample,
                   sweep_points=sweep_points, corners=corners, noise_levels=noise_levels,
                   control_periods=control_periods, combined=combined, t_final=t_final, dt=dt,
                   initial_error=[float(v) for v in initial_error], radius=radius, speed=speed,
                   wheel_limit=wheel_limit, seed=seed, position_tol=position_tol,
-                  heading_tol=heading_tol, record_every=record_every, engine=engine)
+                  heading_tol=heading_tol, record_every=record_every, engine=engine,
+                  noise_realisations=noise_realisations)
     return RobustnessStudy(cases=tuple(cases), traces=traces, parameters=params)
 
 
@@ -406,11 +429,15 @@ def _mismatch_plants(controllers, mismatch, model, common, radius, speed, engine
 
 
 def _sampled(add, keep, ctrl, law, model, factors, period, noise_levels, radius, speed, seed,
-             common, kind, engine) -> None:
-    """Every noise level at one control period, as one batch of identical robots."""
+             common, kind, engine, realisations, box) -> None:
+    """Every noise level at one control period, as one batch of identical robots:
+    ``realisations`` robots per level (robot ``j k + i`` is realisation ``j`` of level ``i``,
+    so realisation 0 is the batch a one-realisation study runs); a noisy level's case is its
+    worst realisation (module docstring)."""
     k = len(noise_levels)
-    names = tuple(f"n{i}" for i in range(k))
-    batch = circle(radius=[radius] * k, speed=speed, names=names)
+    names = tuple(f"n{i}" if j == 0 else f"n{i}r{j}" for j in range(realisations)
+                  for i in range(k))
+    batch = circle(radius=[radius] * len(names), speed=speed, names=names)
     labels = [f"{ctrl} {kind} {_period_label(period)} noise={s:g}" for s in noise_levels]
     if kind == "combined":
         labels = [f"{ctrl} combined {_period_label(period)} noise={noise_levels[0]:g} "
@@ -418,19 +445,44 @@ def _sampled(add, keep, ctrl, law, model, factors, period, noise_levels, radius,
     try:
         res = simulate(batch, law, robot=perturbed_robot(factors, nominal=model),
                        control_period=period,
-                       wheel_speed_noise=np.array(noise_levels), seed=seed + 1,
+                       wheel_speed_noise=np.tile(np.asarray(noise_levels, dtype=float),
+                                                 realisations), seed=seed + 1,
                        engine=engine, **common)
     except (SimulationDiverged, StepTooLarge) as exc:
         for label, s in zip(labels, noise_levels, strict=True):
             add(kind, label, ctrl, factors, period, s, _NAN_METRICS, str(exc))
         return
     table = tracking_metrics(res).table()
+
+    def distance(m):  # to the convergence box, in units of its sides (> 1: outside)
+        return max(m["steady_position_error_m"] / box[0],
+                   m["steady_orientation_error_rad"] / box[1])
+
     for i, (label, s) in enumerate(zip(labels, noise_levels, strict=True)):
-        add(kind, label, ctrl, factors, period, s, table[names[i]])
-        keep(label, res, i)
+        if s == 0:  # no noise: the realisations are the same run
+            add(kind, label, ctrl, factors, period, s, table[names[i]])
+            keep(label, res, i)
+            continue
+        robots = [j * k + i for j in range(realisations)]
+        runs = [table[names[r]] for r in robots]
+        worst = max(range(realisations), key=lambda j: distance(runs[j]))
+        add(kind, label, ctrl, factors, period, s, runs[worst], runs=runs)
+        keep(label, res, robots[worst])
 
 
 # --- claims and metrics JSON ---------------------------------------------------------------------
+
+
+def _over(case: RobustnessCase) -> str:
+    """How a noisy case was judged, for its claim's quantity."""
+    r = case.realisations
+    if len(r) < 2:
+        return ""
+    return f" over {len(r)} noise realisations"
+
+
+def _every(case: RobustnessCase) -> str:
+    return " in every realisation" if len(case.realisations) > 1 else ""
 
 
 def _claims(study: RobustnessStudy) -> list[dict]:
@@ -468,9 +520,9 @@ def _claims(study: RobustnessStudy) -> list[dict]:
                                  holds=bool(c.metrics["steady_position_error_m"]
                                             < BAND_FLOOR_M)))
             else:
-                rows.append(dict(controller=ctrl, quantity=f"{tag}: case outcome",
+                rows.append(dict(controller=ctrl, quantity=f"{tag}: case outcome{_over(c)}",
                                  claim=f"converged (steady errors within {p['position_tol']:g} "
-                                       f"m, {p['heading_tol']:g} rad)",
+                                       f"m, {p['heading_tol']:g} rad){_every(c)}",
                                  value=c.status, holds=not c.failed))
             rows.append(dict(controller=ctrl, quantity=f"{tag}: peak wheel speed [rad/s]",
                              claim=f"<= {limit:.2f} (limit + 13.5 % inner-loop overshoot)",
@@ -478,8 +530,8 @@ def _claims(study: RobustnessStudy) -> list[dict]:
                              holds=bool(c.metrics["max_wheel_speed_rad_s"] <= limit)))
         for c in study.select(ctrl, "combined"):
             rows.append(dict(controller=ctrl, quantity=f"combined extreme plant "
-                             f"({c.label.split(' ', 2)[2]}): outcome",
-                             claim="converged", value=c.status, holds=not c.failed))
+                             f"({c.label.split(' ', 2)[2]}): outcome{_over(c)}",
+                             claim=f"converged{_every(c)}", value=c.status, holds=not c.failed))
     return rows
 
 
@@ -507,7 +559,8 @@ def robustness_report(study: RobustnessStudy, *, run_name: str, parameters: Mapp
     robots = {c.label: dict(c.metrics, status=c.status, kind=c.kind, controller=c.controller,
                             factors=dict(zip(MISMATCH_PARAMETERS, c.factors, strict=True)),
                             control_period_s=c.control_period,
-                            wheel_speed_noise_rad_s=c.wheel_speed_noise, message=c.message)
+                            wheel_speed_noise_rad_s=c.wheel_speed_noise, message=c.message,
+                            realisations_steady_position_error_m=list(c.realisations))
               for c in study.cases}
     summary = {}
     for ctrl in study.parameters["controllers"]:

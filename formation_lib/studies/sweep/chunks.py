@@ -144,7 +144,7 @@ def _group_codes(grid: SweepGrid) -> np.ndarray:
     return order[inverse.ravel()]
 
 
-def plan_chunks(grid: SweepGrid, chunk_size: int | None = 1000,
+def plan_chunks(grid: SweepGrid, chunk_size: int | None = 1000, *,
                 builder: ScenarioBuilder | None = None) -> list[tuple[np.ndarray, int]]:
     """The chunks of ``grid``: ``(point indices, position in its group)`` in run order.
 

@@ -129,7 +129,7 @@ def sweep(grid: SweepGrid, *, measure: Measure | None = None, chunk_size: int | 
                          f"{threads_per_task!r}")
     if timeout is not None and not (is_real(timeout) and timeout > 0):
         raise ValueError(f"timeout must be a number > 0 s or None, got {timeout!r}")
-    chunks = plan_chunks(grid, chunk_size, builder)
+    chunks = plan_chunks(grid, chunk_size, builder=builder)
     settings = dict(chunk_size=chunk_size, engine=engine, measure=repr(measure),
                     record=measure.record, version=__version__)
     if not isinstance(builder, CircleScenarios):  # the default's fingerprint as before
