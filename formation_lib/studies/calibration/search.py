@@ -329,16 +329,14 @@ def _group_key(s: Mapping[str, object]) -> tuple:
 
 
 # --- evaluation as a sweep ----------------------------------------------------------------------
-# Each scenario is two points of a sweep grid (formation_lib.studies.sweep): its single robot
-# (two robots: without and with initial error) and its formation (six robots). The scenario's
-# values ride in tag_* columns; the builder turns a chunk of points into one simulate call and
-# the measure reduces each point's robots to the targets of its run.
+# Each scenario is one point of a sweep grid (formation_lib.studies.sweep), its values in tag_*
+# columns; a chunk (one group) is two simulate calls, the builder's: the single robot (two
+# robots a scenario: without and with initial error) and the formation (six robots a
+# scenario); the measure reduces each point's robots to its target values.
 
-_RUNS = {"single": 2, "formation": 6}  # robots per point
-# target run -> (point's run, robot offset within the point: [no error, with error] blocks)
-_OFFSETS = {"single_no_initial_error": ("single", 0), "single_initial_error": ("single", 1),
-            "formation_no_initial_error": ("formation", 0),
-            "formation_initial_error": ("formation", 3)}
+# target run -> (call: 0 single, 1 formation; robots a scenario; offset of the run's block)
+_RUN_ROBOTS = {"single_no_initial_error": (0, 2, 0), "single_initial_error": (0, 2, 1),
+               "formation_no_initial_error": (1, 6, 0), "formation_initial_error": (1, 6, 3)}
 # robot order within a run: leader, F1, F2 (a single run is the "leader")
 _ROBOT_INDEX = {"leader": 0, "F1": 1, "F2": 2}
 
@@ -355,10 +353,10 @@ class CalibrationScenarios:
     """The sweep's scenario builder for :func:`evaluate` (the ScenarioBuilder protocol of
     :mod:`formation_lib.studies.sweep.chunks`).
 
-    Points of one group share the robot, the PID gains, the limiter policy and, for PDC, the
-    circle and decay rate (one design), and the run (``tag_run``: ``"single"`` or
-    ``"formation"``); a chunk is one ``simulate`` call with per-robot circles, initial errors,
-    wheel speeds and Kanayama gains.
+    The scenarios of one group share the robot, the PID gains, the limiter policy and, for
+    PDC, the circle and decay rate (one design); a chunk (a group) is two ``simulate`` calls,
+    the single robots and the formations, with per-robot circles, initial errors, wheel speeds
+    and Kanayama gains.
 
     Attributes
     ----------
@@ -370,70 +368,65 @@ class CalibrationScenarios:
     dt: float
 
     def groups(self, grid) -> np.ndarray:
-        """Group codes by :func:`_group_key` and run, numbered by first appearance."""
+        """Group codes by :func:`_group_key`, numbered by first appearance."""
         codes: dict[tuple, int] = {}
         params = {k: grid.value(k) for k in grid.columns}
-        return np.array([codes.setdefault(_group_key(_point_scenario(params, i))
-                                          + (params["tag_run"][i],), len(codes))
+        return np.array([codes.setdefault(_group_key(_point_scenario(params, i)), len(codes))
                          for i in range(len(grid))], dtype=np.int64)
 
-    def __call__(self, params: Mapping[str, np.ndarray]) -> dict:
-        members = [_point_scenario(params, i) for i in range(len(params["tag_run"]))]
-        run = str(params["tag_run"][0])
+    def __call__(self, params: Mapping[str, np.ndarray]) -> list[dict]:
+        members = [_point_scenario(params, i) for i in range(len(params["tag_robot"]))]
         key = _group_key(members[0])
         robot = PRESETS[key[0]].params
-        if run == "single":  # [without, with] initial error per scenario
-            ref = circle(radius=[s["radius"] for s in members for _ in range(2)],
-                         speed=[s["speed"] for s in members for _ in range(2)])
-            e0 = np.array([e for _ in members for e in ((0.0, 0.0, 0.0), PAPER_INITIAL_ERROR)])
-        else:
-            forms, e_form = [], []
-            for s in members:
-                for base in ((0.0, 0.0, 0.0), PAPER_INITIAL_ERROR):
-                    forms.append(_formation(s))
-                    e_form.append(_formation_error(s, forms[-1], base))
-            ref, e0 = StackedReference(*forms), np.concatenate(e_form)
-        per = _RUNS[run]
-        state0 = ref(0.0)
-        eta_ref = wheel_speeds(state0.v, state0.w, robot)
-        rest = np.repeat([s["start"] == "rest" for s in members], per)
-        if key[-1] == "pdc":
-            # one design for the group's circle, whose formation holds every velocity
-            ctrl = _pdc_controller(key[0], key[-2], _formation(members[0]))
-        else:
-            ctrl = Kanayama(np.repeat([kanayama_gains(s) for s in members], per, axis=0))
-        return dict(reference=ref, controller=ctrl, initial_error=e0,
-                    initial_wheel_speeds=np.where(rest[:, None], 0.0, eta_ref), robot=robot,
-                    pid=pid_gains(key[1], derivative_filter=key[2]), t_final=self.t_final,
-                    dt=self.dt, wheel_limit_policy=key[3])
+        # single robot: [without, with] initial error per scenario
+        single = circle(radius=[s["radius"] for s in members for _ in range(2)],
+                        speed=[s["speed"] for s in members for _ in range(2)])
+        e_single = np.array([e for _ in members for e in ((0.0, 0.0, 0.0),
+                                                          PAPER_INITIAL_ERROR)])
+        forms, e_form = [], []
+        for s in members:
+            for base in ((0.0, 0.0, 0.0), PAPER_INITIAL_ERROR):
+                forms.append(_formation(s))
+                e_form.append(_formation_error(s, forms[-1], base))
+        calls = []
+        for ref, e0, per in ((single, e_single, 2),
+                             (StackedReference(*forms), np.concatenate(e_form), 6)):
+            state0 = ref(0.0)
+            eta_ref = wheel_speeds(state0.v, state0.w, robot)
+            rest = np.repeat([s["start"] == "rest" for s in members], per)
+            if key[-1] == "pdc":
+                # one design for the group's circle, whose formation holds every velocity
+                ctrl = _pdc_controller(key[0], key[-2], forms[0])
+            else:
+                ctrl = Kanayama(np.repeat([kanayama_gains(s) for s in members], per, axis=0))
+            calls.append(dict(reference=ref, controller=ctrl, initial_error=e0,
+                              initial_wheel_speeds=np.where(rest[:, None], 0.0, eta_ref),
+                              robot=robot, pid=pid_gains(key[1], derivative_filter=key[2]),
+                              t_final=self.t_final, dt=self.dt, wheel_limit_policy=key[3]))
+        return calls
 
 
 @dataclass(frozen=True)
 class TargetValues:
-    """The sweep's measure for :func:`evaluate`: every target's value of each point (the
-    maximum over the claim's robots), NaN for the targets of the other run."""
+    """The sweep's measure for :func:`evaluate`: every target's value of each point (scenario),
+    the maximum of the claim's metric over the claim's robots."""
 
     record: ClassVar[str] = "metrics"
     columns: ClassVar[tuple[str, ...]] = tuple(t.key for t in TARGETS)
 
-    def __call__(self, result, params: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-        run = str(params["tag_run"][0])
-        per, n = _RUNS[run], len(params["tag_run"])
+    def __call__(self, results, params: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        n = len(params["tag_robot"])
         out = {}
         for t in TARGETS:
-            point_run, offset = _OFFSETS[t.run]
-            col = np.full(n, math.nan)
-            if point_run == run:
-                metric = result.values[t.claim.metric]
-                for k in range(n):
-                    col[k] = float(np.max([metric[per * k + offset + _ROBOT_INDEX[r]]
-                                           for r in t.claim.robots]))
-            out[t.key] = col
+            call, per, offset = _RUN_ROBOTS[t.run]
+            metric = results[call].values[t.claim.metric]
+            out[t.key] = np.array([float(np.max([metric[per * k + offset + _ROBOT_INDEX[r]]
+                                                 for r in t.claim.robots])) for k in range(n)])
         return out
 
 
 def _status(failure) -> str:
-    """A row's status from a failed point's :class:`~formation_lib.studies.sweep.ChunkFailure`.
+    """A row's status from its scenario's :class:`~formation_lib.studies.sweep.ChunkFailure`.
 
     Divergence, an infeasible PDC design and a refused scenario (e.g. a circle whose nominal
     wheel speeds exceed the limit) are results of the search; any other error is a bug.
@@ -450,10 +443,10 @@ def evaluate(scenarios: Sequence[Mapping[str, object]], *, t_final: float = 60.0
              dt: float = 1e-3, progress: bool = False) -> list[dict]:
     """Run every scenario (single robot and formation, with and without initial error).
 
-    One :func:`~formation_lib.studies.sweep.sweep` of two points per scenario (its single
-    robot and its formation, :class:`CalibrationScenarios`, :class:`TargetValues`), one chunk
-    per group; a chunk that diverges or is refused is rerun one point at a time, so that one
-    bad scenario costs only itself.
+    One :func:`~formation_lib.studies.sweep.sweep` with a point per scenario
+    (:class:`CalibrationScenarios`, :class:`TargetValues`) and a chunk per group; a group
+    that diverges or is refused is rerun one scenario at a time, so that one bad scenario
+    costs only itself.
 
     Parameters
     ----------
@@ -462,7 +455,7 @@ def evaluate(scenarios: Sequence[Mapping[str, object]], *, t_final: float = 60.0
     t_final, dt : float
         Duration and RK4 step of every run [s] (the notebooks' 60 s and 1 ms by default).
     progress : bool
-        One line per chunk to stderr.
+        One line per group to stderr.
 
     Returns
     -------
@@ -474,35 +467,24 @@ def evaluate(scenarios: Sequence[Mapping[str, object]], *, t_final: float = 60.0
     checked = [check_scenario(s) for s in scenarios]
     if not checked:
         return []
-    columns = {f"tag_{k}": [s[k] for s in checked for _ in _RUNS] for k in SCENARIO_KEYS}
-    columns["tag_run"] = [run for _ in checked for run in _RUNS]
     started = _time.perf_counter()
 
     def report(done: int, total: int) -> None:
-        print(f"calibration: chunk {done}/{total}, {_time.perf_counter() - started:.1f} s",
+        print(f"calibration: group {done}/{total}, {_time.perf_counter() - started:.1f} s",
               file=sys.stderr)
 
-    result = sweep(SweepGrid.points(columns), measure=TargetValues(),
+    grid = SweepGrid.points({f"tag_{k}": [s[k] for s in checked] for k in SCENARIO_KEYS})
+    result = sweep(grid, measure=TargetValues(),
                    builder=CalibrationScenarios(t_final=t_final, dt=dt), chunk_size=None,
                    on_error="report", retry=(SimulationDiverged, ValueError),
                    progress=report if progress else False)
-    failed = {}
-    for f in result.failures:
-        for point in f.points:
-            failed.setdefault(int(point), f)
+    failed = {int(point): f for f in result.failures for point in f.points}
     table = result.table.set_index("point")
-    rows = []
-    for i, s in enumerate(checked):
-        single, formation = 2 * i, 2 * i + 1
-        failure = failed.get(single) or failed.get(formation)
-        if failure is not None:
-            rows.append(dict(scenario=s, status=_status(failure),
-                             values={t.key: math.nan for t in TARGETS}))
-            continue
-        values = {t.key: float(table.at[single if _OFFSETS[t.run][0] == "single"
-                                        else formation, t.key]) for t in TARGETS}
-        rows.append(dict(scenario=s, status="ok", values=values))
-    return rows
+    return [dict(scenario=s, status=_status(failed[i]),
+                 values={t.key: math.nan for t in TARGETS}) if i in failed
+            else dict(scenario=s, status="ok",
+                      values={t.key: float(table.at[i, t.key]) for t in TARGETS})
+            for i, s in enumerate(checked)]
 
 
 def assess(row: Mapping[str, object]) -> dict:

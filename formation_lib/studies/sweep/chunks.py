@@ -44,16 +44,18 @@ class ScenarioBuilder(Protocol):
 
     * ``groups(grid) -> ndarray of int (n_points,)``: equal codes for points that can share one
       call, groups numbered by first appearance;
-    * ``__call__(params) -> dict``: the arguments of :func:`~formation_lib.sim.simulate.simulate`
-      for a chunk's points (``reference`` and ``controller`` included; ``record``, ``engine``
-      and ``seed`` are the sweep's); ``params`` maps every parameter and tag column to its
-      array for the chunk's points. A point may be several robots (the measure knows how many).
+    * ``__call__(params) -> dict or list of dict``: the arguments of
+      :func:`~formation_lib.sim.simulate.simulate` for a chunk's points (``reference`` and
+      ``controller`` included; ``record``, ``engine`` and ``seed`` are the sweep's), or a list
+      of such calls run one after the other, whose results the measure gets as a list;
+      ``params`` maps every parameter and tag column to its array for the chunk's points. A
+      point may be several robots, in several calls (the measure knows which).
     """
 
     def groups(self, grid: SweepGrid) -> np.ndarray:
         ...
 
-    def __call__(self, params: Mapping[str, np.ndarray]) -> dict:
+    def __call__(self, params: Mapping[str, np.ndarray]) -> dict | list[dict]:
         ...
 
 
@@ -267,12 +269,16 @@ def _failure(exc: BaseException) -> tuple:
 def _measured(task: ChunkTask, points: np.ndarray, params: Mapping[str, np.ndarray]):
     import pandas as pd
 
-    kw = (task.builder or CircleScenarios())(params)
-    noise = np.asarray(kw.get("wheel_speed_noise", 0.0))
-    seed = np.random.default_rng(task.seed) if np.any(noise > 0) else None
-    result = simulate(kw.pop("reference"), kw.pop("controller"), record=task.measure.record,
-                      engine=task.engine, seed=seed, **kw)
-    values = task.measure(result, params)
+    calls = (task.builder or CircleScenarios())(params)
+    results = []
+    for kw in calls if isinstance(calls, list) else [calls]:
+        kw = dict(kw)
+        noise = np.asarray(kw.get("wheel_speed_noise", 0.0))
+        seed = np.random.default_rng(task.seed) if np.any(noise > 0) else None
+        results.append(simulate(kw.pop("reference"), kw.pop("controller"),
+                                record=task.measure.record, engine=task.engine, seed=seed,
+                                **kw))
+    values = task.measure(results if isinstance(calls, list) else results[0], params)
     n = len(points)
     frame = {"point": np.asarray(points, dtype=np.int64)}
     for col in task.measure.columns:

@@ -21,8 +21,10 @@ class Measure(Protocol):
     * ``record``: what :func:`~formation_lib.sim.simulate.simulate` records
       (``"metrics"`` or a tuple of trace names);
     * ``columns``: the names of the values it returns;
-    * ``__call__(result, params) -> {column: ndarray (n,)}``: one value per robot of the chunk;
-      ``params`` maps every parameter name to its array of shape (n,) for the chunk's points.
+    * ``__call__(result, params) -> {column: ndarray (n,)}``: one value per point of the chunk
+      (with the default scenario builder a point is one robot); ``params`` maps every
+      parameter name to its array of shape (n,) for the chunk's points; ``result`` is the
+      chunk's simulation, or the list of them when the builder makes several calls.
     """
 
     record: ClassVar[str | tuple[str, ...]]
