@@ -161,14 +161,3 @@ def test_per_robot_params_must_match_the_robots():
     law = fl.custom_law(kanayama_law, np.ones((2, 3)))
     with pytest.raises(ValueError, match="params of custom_law has 2 rows for 3 robots"):
         fl.simulate(fl.circle(radius=(1.5, 2.0, 2.5)), law, t_final=0.01, dt=1e-3)
-
-
-def test_a_custom_law_under_control_period_is_refused_on_the_compiled_engine_by_name():
-    law = fl.custom_law(kanayama_law, (2.0, 16.0, 8.0))
-    with pytest.raises(ValueError, match="control_period"):
-        fl.simulate(fl.circle(), law, t_final=0.01, dt=1e-3, control_period=2e-3,
-                    engine="numba")
-    # the numpy loop runs it
-    res = fl.simulate(fl.circle(), law, t_final=0.01, dt=1e-3, control_period=2e-3,
-                      engine="numpy")
-    assert np.all(np.isfinite(res.pose))

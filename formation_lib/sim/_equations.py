@@ -816,17 +816,18 @@ def sample_terms(o):
 
 @jit
 def sample_control(s, rf, need_angle, kind, g, z, md, pd, limit, clip, dyn, noise, period,
-                   te_ts, tr_ts):
-    """The digital controller at a sampling instant (``ClosedLoop.sample``): the held outputs
-    (layout ``O_*``, eta and the errors true, the torque held until the next sample) and the
-    state with the discrete PID's states advanced by one period.
+                   te_ts, tr_ts, t=0.0):
+    """The digital controller at a sampling instant ``t`` [s] (``ClosedLoop.sample``): the held
+    outputs (layout ``O_*``, eta and the errors true, the torque held until the next sample)
+    and the state with the discrete PID's states advanced by one period.
 
     ``noise``: (right, left) measurement noise [rad/s]; ``period`` Ts [s]; ``te_ts``, ``tr_ts``:
-    T_e + Ts and T_r + Ts [s], the backward-Euler filters' denominators.
+    T_e + Ts and T_r + Ts [s], the backward-Euler filters' denominators; ``t`` is read by a
+    user law only (:func:`law`).
     """
     ex, ey, eth, ce, se, _, _ = posture_error(s, rf, need_angle, False)
     vr, wr = rf[4], rf[5]
-    vd, wd = law(kind, ex, ey, eth, ce, se, vr, wr, g, z)
+    vd, wd = law(kind, ex, ey, eth, ce, se, vr, wr, g, z, t)
     ur, ul = wheel_references(vd, wd, md)
     ur, ul, sat = limit_wheels(ur, ul, limit, clip, False)
     flag = 1.0 if sat else 0.0

@@ -358,7 +358,7 @@ def robot_sampled(r, i0, i1, n_steps, dt, every, state, heading, rows, kind, gai
         if at_sample:
             nz = wheel_noise(key, r, i // per, std) if std > 0.0 else (0.0, 0.0)
             s_next, held = sample_control(s, ra, kind != 0, kind, g, z, md, pd, limit, clip,
-                                          dyn, nz, period, te_ts, tr_ts)
+                                          dyn, nz, period, te_ts, tr_ts, i * dt)
             if held[L.O_EX] ** 2 + held[L.O_EY] ** 2 > error_bound2:
                 _stop(status, r, L.S_ERROR, i, 0)
                 break
@@ -382,7 +382,7 @@ def robot_sampled(r, i0, i1, n_steps, dt, every, state, heading, rows, kind, gai
         if n_steps % per == 0:
             nz = wheel_noise(key, r, n_steps // per, std) if std > 0.0 else (0.0, 0.0)
             _, held = sample_control(s, ra, kind != 0, kind, g, z, md, pd, limit, clip, dyn,
-                                     nz, period, te_ts, tr_ts)
+                                     nz, period, te_ts, tr_ts, n_steps * dt)
         if n_steps % every == 0:
             sample(n_steps // every, r, n, s, hf, tp, ra, _observed(s, ra, True, held, dyn),
                    moving, ch, want, j_steady, frac, floor)

@@ -340,10 +340,6 @@ def scalar_kernel(p: CompiledPlan, sampled: bool = False):
     or for a user law or curve its copy (:mod:`formation_lib.sim._custom`)."""
     if not p.custom:
         return _builtin_kernel("kernel_sampled" if sampled else "kernel")
-    if p.custom_law is not None and p.steps_per_sample is not None:
-        # the sampled loop's controller call (_equations.sample_control) has no stage time
-        raise ValueError("a custom_law with control_period runs on engine='numpy' only (the "
-                         "compiled sampled-data loop does not pass the time to the law)")
     from formation_lib.sim import _custom
 
     copies = _custom.kernels(p.custom_law, p.custom_curve, False, _user_root(),
