@@ -16,7 +16,8 @@ name                     default          unit      meaning
 ``radius``, ``speed``    2.0, 0.5         m, m/s    clockwise reference circle (per robot)
 ``e_x0, e_y0, e_theta0`` 0, 0, 0          m, m, rad initial posture error, eq. (10) (per robot)
 ``controller``           ``"kanayama"``             ``"pdc"``, ``"kanayama-lmi"``,
-                                                    ``"kanayama"``, ``"paper-literal"``
+                                                    ``"kanayama"``, ``"paper-literal"``, or
+                                                    a controller object (below)
 ``kx, ky, ktheta``       None (2, 16, 8)  1/s, ...  Kanayama gains, eq. (12) (per robot;
                                                     ``controller="kanayama"`` only)
 ``robot_<f>``            RobotParams()    SI        the plant, ``f`` in R L d m_c m_w I_c I_w I_m
@@ -85,18 +86,42 @@ they agree with a call of other batch size to round-off (vectorised ufuncs), whi
 tests compare a sweep with direct calls to the engine's tolerance and a sweep with itself on a
 cluster bit for bit.
 
+Controller objects
+------------------
+A ``controller`` entry may be an object instead of a name: a user law
+(:func:`formation_lib.custom_law`), a built controller (``Kanayama(gains)``,
+``make_controller(...)``) or a plain Python callable ``(t, error, ref) -> (v_d, w_d)`` (the
+numpy loop). It is used as given; its per-robot rows (a ``custom_law``'s ``(n, k)`` params, a
+``Kanayama``'s ``(n, 3)`` gains) go one to each point that uses the object, in grid order, as
+the robots of a batch take them, so each chunk gets the rows of its points. A grid refuses an
+object whose row count is neither 1 nor its number of points, and Kanayama gain columns
+(``kx``, ...) beside an object. Points with one object share calls (grouped by identity); the
+table, the store and the fingerprint name an object by its ``repr`` and a digest of its code
+and parameters (:func:`~formation_lib.studies.sweep.grid.controller_label`), so that a store is
+resumed only by the same law.
+
+Other scenarios
+---------------
+What a chunk simulates is a :class:`ScenarioBuilder` (``sweep(grid, builder=...)``): which
+points share a call (``groups``) and the call's arguments. The default,
+:class:`CircleScenarios`, is the table above; a study with scenarios of its own (the
+calibration's single robots and formations, :mod:`formation_lib.studies.calibration`) reads its
+``tag_*`` columns, and its measure reduces each point's robots to its values.
+
 Failures, persistence, resuming
 -------------------------------
 A chunk whose call raises (e.g. :class:`~formation_lib.sim.result.SimulationDiverged`) is recorded
 as a :class:`ChunkFailure` with its points' parameters and the message; the other chunks run on
-and are kept. ``on_error="raise"`` (default) raises :class:`SweepError` at the end, carrying the
-result (``exc.result``); ``on_error="report"`` returns it. With ``store=folder`` every chunk is
-written as it arrives to ``folder/chunk-NNNNNN.parquet`` (parameters and metrics of its points;
-written under a temporary name in the same folder, then renamed, so a reader never sees half a
-file), and the folder's ``_manifest.json`` holds the sweep's fingerprint (SHA-256 of the grid's
-columns, ``chunk_size``, the measure, the engine and the library version). A sweep given a
-store that holds chunks computes only the missing ones (failed chunks are retried) and refuses
-a store written for another sweep.
+and are kept. With ``retry=(exception classes)`` a chunk that raises one of them is rerun one
+point at a time, so that one bad point costs only itself (a failure per point that fails
+alone; such a chunk is not stored). ``on_error="raise"`` (default) raises :class:`SweepError`
+at the end, carrying the result (``exc.result``); ``on_error="report"`` returns it. With
+``store=folder`` every chunk is written as it arrives to ``folder/chunk-NNNNNN.parquet``
+(parameters and metrics of its points; written under a temporary name in the same folder, then
+renamed, so a reader never sees half a file), and the folder's ``_manifest.json`` holds the
+sweep's fingerprint (SHA-256 of the grid's columns, ``chunk_size``, the measure, the engine and
+the library version). A sweep given a store that holds chunks computes only the missing ones
+(failed chunks are retried) and refuses a store written for another sweep.
 
 Where it runs
 -------------
@@ -120,11 +145,20 @@ dense view is one call away, ``table.set_index([...]).to_xarray()``.
 
 from __future__ import annotations
 
-from formation_lib.studies.sweep.chunks import ChunkFailure, ChunkTask, plan_chunks, run_chunk
+from formation_lib.studies.sweep.chunks import (
+    ChunkFailure,
+    ChunkTask,
+    CircleScenarios,
+    RetriedChunk,
+    ScenarioBuilder,
+    plan_chunks,
+    run_chunk,
+)
 from formation_lib.studies.sweep.grid import FORMAT, PARAMETERS, Parameter, SweepGrid
 from formation_lib.studies.sweep.measures import Measure, TrackingMetrics
 from formation_lib.studies.sweep.results import SweepError, SweepResult
 from formation_lib.studies.sweep.runners import sweep
 
 __all__ = ["PARAMETERS", "Parameter", "SweepGrid", "Measure", "TrackingMetrics", "ChunkFailure",
-           "ChunkTask", "SweepResult", "SweepError", "sweep", "plan_chunks", "run_chunk", "FORMAT"]
+           "ChunkTask", "SweepResult", "SweepError", "sweep", "plan_chunks", "run_chunk", "FORMAT",
+           "ScenarioBuilder", "CircleScenarios", "RetriedChunk"]
