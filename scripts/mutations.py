@@ -164,6 +164,13 @@ MUTATIONS = [
              "solver_version=d.solver_version, status='mutated',",
              ("tests/test_run_command.py::test_run_command_runs_a_scenario_into_its_folder_and_"
               "touches_nothing[pdc_design]",), slow=True),
+    Mutation("robustness-peak-of-the-worst-error", "a noisy case's peak-wheel bound judged on the "
+             "worst-error realisation's peak, not the highest",
+             "formation_lib/studies/robustness.py",
+             "add(kind, label, ctrl, factors, period, s, metrics, runs=runs)",
+             "add(kind, label, ctrl, factors, period, s, runs[worst], runs=runs)",
+             ("tests/test_robustness_seeds.py::"
+              "test_a_noisy_case_s_peak_wheel_speed_is_the_highest_of_its_realisations",)),
 ]
 
 def _copy_checkout(dest: Path) -> None:

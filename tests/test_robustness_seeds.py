@@ -45,3 +45,21 @@ def test_the_claims_say_over_how_many_realisations():
 def test_noise_realisations_is_checked_by_name():
     with pytest.raises(ValueError, match="noise_realisations"):
         robustness_study(**TINY, noise_realisations=0)
+
+
+def test_a_noisy_case_s_peak_wheel_speed_is_the_highest_of_its_realisations():
+    # the peak-wheel claim is a bound, so it is judged on the highest peak; the case's other
+    # metrics are the worst-error realisation's, which need not have the highest peak
+    one = robustness_study(**TINY, noise_realisations=1)
+    four = robustness_study(**TINY, noise_realisations=4)
+    noisy = [(a, b) for a, b in zip(one.cases, four.cases, strict=True)
+             if b.wheel_speed_noise > 0 and b.status != "diverged"]
+    assert noisy
+    for a, b in noisy:
+        assert len(b.realisation_peaks) == 4
+        # realisation 0 is the one-draw study's robot (test above), its peak included
+        assert b.realisation_peaks[0] == a.metrics["max_wheel_speed_rad_s"]
+        assert b.metrics["max_wheel_speed_rad_s"] == max(b.realisation_peaks)
+    # the case that makes the rule matter: the worst-error realisation is not the highest peak
+    assert any(b.realisation_peaks[b.realisations.index(b.metrics["steady_position_error_m"])]
+               < max(b.realisation_peaks) for _, b in noisy)

@@ -44,8 +44,11 @@ verdict from one draw flips with the seed. A noisy case (``sampled`` with noise 
 ``combined``) therefore runs ``noise_realisations`` robots in its batch, each with its own
 stream of :mod:`formation_lib.sim.noise` (realisation 0 is the robot a one-realisation study
 runs), and is ``converged`` only when every realisation is; its metrics and trace are those
-of the worst realisation (the largest steady error relative to the box) and
-:attr:`RobustnessCase.realisations` lists every realisation's steady position error.
+of the worst realisation (the largest steady error relative to the box), except the peak wheel
+speed, which is the largest over the realisations (its claim is a bound, so it is judged on the
+highest peak, not on the peak of the realisation with the worst error);
+:attr:`RobustnessCase.realisations` and :attr:`RobustnessCase.realisation_peaks` list every
+realisation's steady position error and peak wheel speed.
 """
 
 from __future__ import annotations
@@ -192,6 +195,9 @@ class RobustnessCase:
     realisations : tuple of float
         Steady position error [m] of each noise realisation (module docstring), empty for a
         noise-free or diverged case.
+    realisation_peaks : tuple of float
+        Peak wheel speed [rad/s] of each noise realisation, in the same order; the case's
+        ``metrics["max_wheel_speed_rad_s"]`` is their largest.
     """
 
     label: str
@@ -204,6 +210,7 @@ class RobustnessCase:
     metrics: dict
     message: str = ""
     realisations: tuple = ()
+    realisation_peaks: tuple = ()
 
     @property
     def failed(self) -> bool:
@@ -361,7 +368,9 @@ def robustness_study(controllers: Sequence[str] = ("pdc", "kanayama"), *, spread
                                     control_period=period, wheel_speed_noise=float(noise),
                                     status=status, metrics=dict(metrics), message=message,
                                     realisations=tuple(float(m["steady_position_error_m"])
-                                                       for m in runs)))
+                                                       for m in runs),
+                                    realisation_peaks=tuple(float(m["max_wheel_speed_rad_s"])
+                                                            for m in runs)))
 
     def keep(label, res, i=0):
         traces[label] = (res.time, res.position_error[:, i], res.posture_error[:, i, 2],
@@ -466,7 +475,11 @@ def _sampled(add, keep, ctrl, law, model, factors, period, noise_levels, radius,
         robots = [j * k + i for j in range(realisations)]
         runs = [table[names[r]] for r in robots]
         worst = max(range(realisations), key=lambda j: distance(runs[j]))
-        add(kind, label, ctrl, factors, period, s, runs[worst], runs=runs)
+        # the peak-wheel claim is a bound: the highest peak of any realisation, not the peak
+        # of the realisation whose steady error is the worst
+        metrics = dict(runs[worst], max_wheel_speed_rad_s=max(m["max_wheel_speed_rad_s"]
+                                                              for m in runs))
+        add(kind, label, ctrl, factors, period, s, metrics, runs=runs)
         keep(label, res, robots[worst])
 
 
@@ -524,7 +537,8 @@ def _claims(study: RobustnessStudy) -> list[dict]:
                                  claim=f"converged (steady errors within {p['position_tol']:g} "
                                        f"m, {p['heading_tol']:g} rad){_every(c)}",
                                  value=c.status, holds=not c.failed))
-            rows.append(dict(controller=ctrl, quantity=f"{tag}: peak wheel speed [rad/s]",
+            rows.append(dict(controller=ctrl,
+                             quantity=f"{tag}: peak wheel speed [rad/s]{_over(c)}",
                              claim=f"<= {limit:.2f} (limit + 13.5 % inner-loop overshoot)",
                              value=c.metrics["max_wheel_speed_rad_s"],
                              holds=bool(c.metrics["max_wheel_speed_rad_s"] <= limit)))
@@ -560,7 +574,8 @@ def robustness_report(study: RobustnessStudy, *, run_name: str, parameters: Mapp
                             factors=dict(zip(MISMATCH_PARAMETERS, c.factors, strict=True)),
                             control_period_s=c.control_period,
                             wheel_speed_noise_rad_s=c.wheel_speed_noise, message=c.message,
-                            realisations_steady_position_error_m=list(c.realisations))
+                            realisations_steady_position_error_m=list(c.realisations),
+                            realisations_max_wheel_speed_rad_s=list(c.realisation_peaks))
               for c in study.cases}
     summary = {}
     for ctrl in study.parameters["controllers"]:
