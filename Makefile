@@ -56,7 +56,7 @@ notebooks: $(STAMP)
 # a notebook's cells on one worker; the longest notebooks first (NBVAL_FIRST, measured; pytest
 # drops the repeated paths). The unit tests load no nbval plugin (-p no:nbval): its import of
 # nbformat would build jsonschema's IRI grammar in every process (~2.5 s of CPU each), which
-# the notebook tests skip (formation_lib.runner.skip_iri_grammar, before they import papermill).
+# the test processes skip (tests/conftest.py: formation_lib.runner.skip_iri_grammar).
 # Before the fan-out, one process compiles the simulation kernels into numba's disk cache (~85 s
 # of CPU on a cold cache, as on CI's clean clone; ~4 s to load them when warm): otherwise both
 # workers, and every notebook kernel started meanwhile, compile the same kernels at once.

@@ -327,8 +327,9 @@ def skip_iri_grammar() -> None:
     jsonschema registers its ``iri`` / ``iri-reference`` format checkers only when
     ``rfc3987_syntax`` imports; the notebook schemas nbformat validates against use no
     ``format`` keyword, so nothing a notebook run checks changes. For the command-line
-    processes only (the run command, ``make figures``): a library call leaves the caller's
-    interpreter alone. A no-op once the module is imported.
+    processes only (the run command, ``make figures``) and the test processes
+    (``tests/conftest.py``): a library call leaves the caller's interpreter alone. A no-op
+    once the module is imported.
     """
     sys.modules.setdefault("rfc3987_syntax", None)  # None in sys.modules: its import fails
 

@@ -22,10 +22,8 @@ from __future__ import annotations
 import atexit
 import os
 
-from formation_lib.runner import skip_iri_grammar
-
-skip_iri_grammar()  # before papermill's nbformat import: ~2.5 s of CPU (formation_lib.runner)
-import papermill as pm  # noqa: E402
+# papermill's nbformat import skips the IRI grammar: tests/conftest.py, loaded first
+import papermill as pm
 
 _RESET = """\
 import os as _os, sys as _sys

@@ -29,9 +29,6 @@ from pathlib import Path
 
 import pytest
 
-from formation_lib.runner import skip_iri_grammar
-
-skip_iri_grammar()  # this process's nbformat import: ~2.5 s of CPU less (the schemas use no IRI)
 psutil = pytest.importorskip("psutil")
 pytest.importorskip("papermill")
 

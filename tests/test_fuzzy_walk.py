@@ -74,9 +74,9 @@ def _law(kind: int, varies: list[bool], rng):
     return SimpleNamespace(kind=kind, lo=lo, hi=hi, var=var, bits=bits, F=F)
 
 
-def _depth(p) -> int:
-    n_var = int(np.count_nonzero(p.var))
-    return 5 if p.kind == 2 else (3 if n_var == 3 else 4)  # as _vkernel.fuzzy_step_block
+def _depth(rules: np.ndarray) -> int:
+    """The walk's depth fuzzy_tables chose, as the kernel reads it: F has 2^depth rows."""
+    return int(rules.shape[0]).bit_length() - 1
 
 
 @pytest.mark.parametrize("kind, varies", [
@@ -93,6 +93,6 @@ def test_the_rule_walk_equals_the_rule_loop(kind, varies):
     tab = np.concatenate([premises.ravel(), rules.ravel()])
     e = np.column_stack([rng.uniform(-0.5, 0.5, (400, 2)), rng.uniform(-3.0, 3.0, 400),
                          rng.uniform(0.0, 1.0, 400), rng.uniform(-1.0, 1.0, 400)])
-    walk = _tree(kind, _depth(p), e, tab)
+    walk = _tree(kind, _depth(rules), e, tab)
     loop = _loop(kind, e, p.lo, p.hi, p.var, p.bits, p.F)
     np.testing.assert_allclose(walk, loop, rtol=0, atol=ATOL)

@@ -16,7 +16,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
-import _warm_kernel  # noqa: E402 - first: it skips nbformat's IRI grammar (formation_lib.runner)
+import _warm_kernel  # noqa: E402
 from figures_batch import BATCH, NOTEBOOKS  # noqa: E402
 
 pm = pytest.importorskip("papermill")

@@ -480,10 +480,11 @@ def kernel(ints, floats, state, heading, rows, gains, rules, premises, acc, gid,
     buf = np.zeros(N_ROWS * LANES)
     a = buf.ctypes.data
     # the fuzzy law's tables (fuzzy_tables; _equations.fuzzy_tree) in the block's buffer: lo,
-    # hi, varies, the premise of each column, F; and the number of varying premises
+    # hi, varies, the premise of each column, F; and the walk's depth, which fuzzy_tables
+    # chose: F has a row per path, 2^depth
     depth = 0
-    for k in range(N_PREMISES):
-        depth += premises[2, k] != 0.0
+    while (1 << depth) < rules.shape[0]:
+        depth += 1
     w = TAB * LANES
     for q in range(4 * N_PREMISES):
         store(a, w + q, premises[q // N_PREMISES, q % N_PREMISES])
@@ -618,9 +619,11 @@ def fuzzy_tables(p) -> tuple[np.ndarray, np.ndarray]:
     """A fuzzy law's tables as :func:`formation_lib.sim._equations.fuzzy_tree` walks them:
     the premise boxes (rows lo, hi, varies, and the law's premise index), the varying
     premises first in their order, padded to :data:`N_PREMISES`; and F with a row of 9 (its
-    outputs' gains, zero-padded) per path of the walk (:func:`fuzzy_step_block` chooses its
-    depth: the varying premises, or PDC's 4), rule m's at the path of its bits (SectorRules:
-    1 for a premise that does not vary), zeros elsewhere. Zeros for Kanayama."""
+    outputs' gains, zero-padded) per path of the walk, rule m's at the path of its bits
+    (SectorRules: 1 for a premise that does not vary), zeros elsewhere. Zeros for Kanayama.
+    The walk's depth is chosen here, once: 5 for paper-literal, 3 for a PDC design with 3
+    varying premises (the default: w_r is constant on a circle), else PDC's 4; F's 2^depth
+    rows carry it to the kernel (:func:`fuzzy_step_block`'s copies)."""
     premises = np.zeros((4, N_PREMISES))
     premises[1], premises[3] = 1.0, np.arange(N_PREMISES)  # padding: box [0, 1], not varying
     if p.kind == 0:
