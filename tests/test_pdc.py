@@ -419,10 +419,14 @@ def test_make_controller_names():
     with pytest.raises(ValueError, match="unknown option"):
         make_controller("pdc", gain=3)
     # an input bound too small for the requested rate: the largest certifiable rate below it
-    # (0.048 1/s measured; bisection to 1e-3 1/s), still certified from the paper's start
-    tight = make_controller("pdc", mu=0.05)
+    # (0.0756 1/s measured; bisection to 1e-3 1/s), still certified from the paper's start.
+    # mu = 0.08, not 0.05: at 0.04-0.07 and 0.1 CLARABEL returns optimal_inaccurate at the
+    # bisection's boundary and the SCS fallback spends ~15 s before the step down (measured);
+    # the step down is tested by itself below, on a boundary made to fail
+    tight = make_controller("pdc", mu=0.08)
     assert tight.certification.certified and 0.0 < tight.design.alpha < 0.15
     assert "requested 0.15 1/s, certified" in str(tight.certification)
+    assert tight.design.spec.mu == 0.08  # the bound imposed is the one requested
     # a start outside the region's error box (|e_y| <= 0.75 m): designed without (19), said so
     outside = make_controller("pdc", initial_error=(0.0, -0.9, 0.0))
     assert not outside.certification.certified
@@ -433,6 +437,30 @@ def test_make_controller_names():
     with pytest.raises(ValueError, match="wheel_limit = 5.0 rad/s leaves no room"):
         make_controller("pdc", wheel_limit=5.0)
 
+
+
+def test_largest_rate_steps_down_when_the_boundary_solve_fails(monkeypatch):
+    # adaptive._pdc_largest: the objective solve at the bisection's last feasible rate may come
+    # back inaccurate (it does at mu = 0.05, after ~15 s of SCS); the design is then made one
+    # tolerance lower. The failure is made here, at mu = 0.08, whose boundary solve succeeds.
+    from formation_lib.control import adaptive
+    from formation_lib.control.lmi import LmiError
+
+    spec = PdcSpec(mu=0.08)
+    made = adaptive._pdc_largest(spec, 0.15)
+    tried = []
+
+    def fails_at_the_boundary(s):
+        tried.append(s.alpha)
+        if s.alpha == made.alpha:
+            raise LmiError("optimal_inaccurate (made by the test)")
+        return design_pdc(s)
+
+    monkeypatch.setattr(adaptive, "design_pdc", fails_at_the_boundary)
+    lower = adaptive._pdc_largest(spec, 0.15)
+    assert tried == [made.alpha, made.alpha - adaptive.ALPHA_TOL]
+    assert lower.alpha == made.alpha - adaptive.ALPHA_TOL  # the same bisection, one step down
+    assert lower.certification(np.array([[0.0, -0.5, 0.0]])).certified
 
 def _settling_time(t, pos, tol=4e-3):
     outside = np.nonzero(pos > tol)[0]
