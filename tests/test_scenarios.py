@@ -37,6 +37,7 @@ search of several seconds).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -44,6 +45,8 @@ import pytest
 from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
+from formation_lib.control import factory
+from formation_lib.control.kanayama_lmi import KanayamaLmiSpec
 from formation_lib.reference.curves import circle
 from formation_lib.robot.params import RobotParams
 from formation_lib.studies import experiments
@@ -178,9 +181,29 @@ SWEEP = dict(deadline=None, database=None,
 LMI_UNIT = pytest.mark.xdist_group("scenarios[kanayama-lmi]")
 
 
+@dataclasses.dataclass(frozen=True)
+class _SweptKanayamaLmiSpec(KanayamaLmiSpec):
+    """The default request on the default grid without its last ``k_theta`` (3.0), which sets
+    no record in any search of these sweeps (their 7 searches, measured: every point that
+    improved the best rate has ``k_theta <= 2``). The search evaluates the points in grid
+    order and a point changes the result only when it beats the best before it, so the
+    sub-grid gives the same designs bit for bit (gains, rate, ``X``; checked when it was
+    made) for 27 instead of 36 problems per search."""
+
+    ktheta_grid: tuple[float, ...] = KanayamaLmiSpec.ktheta_grid[:-1]
+
+
+def _lmi_grid(name, monkeypatch):
+    if name == "kanayama-lmi":
+        assert KanayamaLmiSpec.ktheta_grid == (1.0, 1.5, 2.0, 3.0)  # the grid it was made for
+        monkeypatch.setattr(factory, "KanayamaLmiSpec", _SweptKanayamaLmiSpec)
+
+
 @pytest.mark.parametrize(("name", "examples"), [("kanayama", 12), ("pdc", 7),
                                                 pytest.param("kanayama-lmi", 2, marks=LMI_UNIT)])
-def test_single_robot_sweep(name, examples, tmp_path):
+def test_single_robot_sweep(name, examples, tmp_path, monkeypatch):
+    _lmi_grid(name, monkeypatch)
+
     @seed(SEED)
     @settings(max_examples=examples, **SWEEP)
     @given(radius=st.sampled_from(RADII), fraction=st.sampled_from(SPEED_FRACTIONS), e0=starts)
@@ -192,7 +215,9 @@ def test_single_robot_sweep(name, examples, tmp_path):
 
 @pytest.mark.parametrize(("name", "examples"), [("kanayama", 5), ("pdc", 4),
                                                 pytest.param("kanayama-lmi", 1, marks=LMI_UNIT)])
-def test_formation_sweep(name, examples, tmp_path):
+def test_formation_sweep(name, examples, tmp_path, monkeypatch):
+    _lmi_grid(name, monkeypatch)
+
     @seed(SEED)
     @settings(max_examples=examples, **SWEEP)
     @given(radius=st.sampled_from(RADII), fraction=st.sampled_from(SPEED_FRACTIONS), e0=starts)
