@@ -477,14 +477,17 @@ def _peak_bytes(t_final: float, **kw) -> int:
 
 
 @pytest.mark.parametrize("engine, short, long", [("numba", 20.0, 200.0),
-                                                 ("numpy", 0.5, 3.0)])
+                                                 ("numpy", 0.5, 2.0)])
 def test_metrics_memory_does_not_grow_with_the_run(engine, short, long):
     kw = dict(engine=engine, dynamics=engine == "numba", initial_error=(0.0, -0.5, 0.0))
-    small = _peak_bytes(t_final=short, **kw)
+    # the short run twice: the numpy engine's first traced run holds ~90 kB once (measured),
+    # which hid a leak of up to 4 float64 per sample when the first was the one compared
+    small = min(_peak_bytes(t_final=short, **kw) for _ in range(2))
     big = _peak_bytes(t_final=long, **kw)
-    # the long run has 2500 (numpy) or 180,000 (numba) more samples: one float64 per sample
-    # would add 20 kB or 1.4 MB; the peak may differ only by allocator noise (8 kB). (numpy at
-    # 1.5/6 s cost 10 min under load with tracemalloc on: 0.5/3 s discriminates as well)
+    # the long run has 1500 (numpy) or 180,000 (numba) more samples: one float64 per sample
+    # would add 12 kB or 1.4 MB; the peak may differ only by allocator noise (8 kB). (numpy at
+    # 1.5/6 s cost 10 min under load with tracemalloc on; 0.5/2 s fails on a leak of one
+    # float64 per sample, an array.array('d') appended in MetricStream.update, tried)
     assert big - small < 8192, (small, big)
 
 
