@@ -171,6 +171,21 @@ MUTATIONS = [
              "add(kind, label, ctrl, factors, period, s, runs[worst], runs=runs)",
              ("tests/test_robustness_seeds.py::"
               "test_a_noisy_case_s_peak_wheel_speed_is_the_highest_of_its_realisations",)),
+    Mutation("metrics-leak-one-float-per-sample", "the metrics-memory test compared the numpy "
+             "engine's first traced run, whose one-time ~90 kB hid a leak of 4 float64/sample",
+             "formation_lib/sim/online_metrics.py",
+             "        acc = self.acc\n        pos = np.hypot(error[:, 0], error[:, 1])\n",
+             "        acc = self.acc\n        pos = np.hypot(error[:, 0], error[:, 1])\n"
+             "        import array  # MUTATION\n"
+             "        self.__dict__.setdefault('_leak', array.array('d')).append(float(pos[0]))\n",
+             ("tests/test_bad_inputs.py::test_metrics_memory_does_not_grow_with_the_run"
+              "[numpy-0.5-2.0]",)),
+    Mutation("no-step-down-at-the-boundary", "test_make_controller_names reached the step down "
+             "only through a ~15 s SCS fallback at mu = 0.05; it now runs at mu = 0.08",
+             "formation_lib/control/adaptive.py",
+             "dict.fromkeys((lo, max(lo - ALPHA_TOL, 0.0), 0.5 * lo, 0.0))",
+             "dict.fromkeys((lo, 0.5 * lo, 0.0))",
+             ("tests/test_pdc.py::test_largest_rate_steps_down_when_the_boundary_solve_fails",)),
 ]
 
 def _copy_checkout(dest: Path) -> None:
