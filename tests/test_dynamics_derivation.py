@@ -76,7 +76,9 @@ def derivation():
     # Second derivatives first, so that the first-derivative substitution cannot touch them.
     reduced = reduced.subs({q.diff(t, 2)[i]: q_ddot_sub[i] for i in range(5)})
     reduced = reduced.subs({q_dot[i]: (s_matrix * eta)[i] for i in range(5)})
-    reduced = sp.simplify(reduced)
+    # expanded, not simplified (4 of the fixture's 6.5 CPU s): the inertia and velocity terms
+    # taken from it are simplified below, and every comparison simplifies its difference
+    reduced = sp.expand(reduced)
     eta_dot = eta.diff(t)
     m_bar = sp.simplify(reduced.jacobian(eta_dot))
     rest = sp.simplify(reduced - m_bar * eta_dot)
