@@ -123,7 +123,9 @@ def test_crossing_slots_are_flagged_and_a_wedge_is_not():
     # the 1.53 m safety distance; the same metric on a wedge at 2.5 m stays above it
     crossing = named_formation("collision_circle", change_start=0.0,
                                        change_duration=4.0)
-    run = simulate(crossing, t_final=4.0, dt=2e-3, record_every=10, engine="numpy")
+    # the compiled engine (0.6 against 3.4 CPU s for numpy, measured; the same distances to
+    # 1e-11 m): what is tested is the metric on a run, the engines' agreement is test_engine's
+    run = simulate(crossing, t_final=4.0, dt=2e-3, record_every=10, engine="numba")
     hit = min_inter_robot_distance(run)
     # the robots lag a slot that sweeps half a circle in 4 s, so they miss by more than 0.1 m,
     # but still by less than half the safety distance
@@ -131,5 +133,5 @@ def test_crossing_slots_are_flagged_and_a_wedge_is_not():
     assert set(hit["pair"]) == {"F1", "F2"}
     assert 2.0 <= hit["time_s"] <= 4.0  # the slots meet at 2 s; the lagging robots after
     safe = simulate(FormationReference(circle(radius=15.0), wedge(5, 2.5)), t_final=1.0,
-                    dt=2e-3, record_every=10, engine="numpy")
+                    dt=2e-3, record_every=10, engine="numba")
     assert min_inter_robot_distance(safe)["min_inter_robot_distance_m"] > safety_distance()
