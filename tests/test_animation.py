@@ -16,7 +16,7 @@ from formation_lib.viz.plotting import draw_robot
 def run():
     # 2 s of the paper's formation with an initial error: three robots that move visibly
     return formation_run((0.0, -0.5, 0.0), controller="kanayama", t_final=2.0,
-                         record_every=50, engine="numpy")
+                         record_every=50, engine="numba")  # the frames are tested, not an engine
 
 
 def test_gif_has_the_expected_frames_size_and_timing(run, tmp_path):
