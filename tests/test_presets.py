@@ -109,10 +109,12 @@ def test_scale_keeps_curvature_clip_caps_each_wheel():
 
 
 def test_policy_reaches_the_simulation_and_engines_agree():
-    # hand-tuned Kanayama from (0, -0.5, 0) saturates the wheels in the first second
+    # hand-tuned Kanayama from (0, -0.5, 0) saturates the wheels in the first second: every
+    # saturated sample is at t <= 0.32 s (measured), so 1 s holds the whole limiter phase and
+    # the policies' largest difference (0.080 m, as over 3 s) at a third of the numpy loop
     ref = circle(radius=[2.0, 2.0], speed=0.5)
     ctrl = Kanayama(np.array([[2.0, 16.0, 8.0], [2.0, 24.0, 8.0]]))
-    kw = dict(t_final=3.0, initial_error=(0.0, -0.5, 0.0), record=("posture_error",
+    kw = dict(t_final=1.0, initial_error=(0.0, -0.5, 0.0), record=("posture_error",
               "wheel_reference", "saturated"))
     runs = {(pol, eng): simulate(ref, ctrl, wheel_limit_policy=pol, engine=eng, **kw)
             for pol in ("scale", "clip") for eng in ("numpy", "numba")}
