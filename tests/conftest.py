@@ -57,15 +57,16 @@ def repository_state():
 # order to whichever worker asks next, so the longest units go first: a long unit started last
 # would be the tail that the other worker waits for. FIRST: the units measured longest (idle
 # machine, make test of 1220fa9 with --durations, the unit tests' own units re-measured after
-# issue 20 item 6: 20-120 s each), longest first; then every unit with a notebook or slow test;
+# issue 20 item 6: 20-120 s each; test_pdc ~9 s since its make_controller_names lost a ~12-s SCS
+# fallback), longest first; then every unit with a notebook or slow test;
 # then the rest in file order. test_scenarios' Kanayama-LMI sweeps and test_pdc's literal
 # verdict are units of their own (xdist_group marks there), so neither module is one long tail.
 FIRST = ("tests/test_portability.py", "tests/test_studies.py", "tests/test_batch_faults.py",
-         "tests/test_notebooks.py", "scenarios[kanayama-lmi]", "tests/test_pdc.py",
+         "tests/test_notebooks.py", "scenarios[kanayama-lmi]",
          "run_command[pdc_design]", "tests/test_run_command.py", "tests/test_architecture.py",
          "tests/test_bad_inputs.py", "tests/test_engine.py", "tests/test_vkernel.py",
-         "tests/test_scenarios.py", "tests/test_stored_designs.py", "run_command[single_robot]",
-         "pdc[literal]")
+         "tests/test_scenarios.py", "tests/test_stored_designs.py", "tests/test_pdc.py",
+         "run_command[single_robot]", "pdc[literal]")
 
 
 def _group(item) -> str:

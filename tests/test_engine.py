@@ -142,8 +142,10 @@ def test_per_robot_gains_equal_separate_runs():
         one = simulate(circle(radius=ref.closed_form[1][i, 2]),
                        Kanayama(KanayamaGains(kx=gains[i, 0], ky=gains[i, 1], ktheta=gains[i, 2])),
                        t_final=1.0, initial_error=e0[i],
-                       engine="numpy")
-        # the same robot alone: identical numpy operations on a length-1 axis
+                       engine="numba")
+        # the same robot alone, with its gains as a KanayamaGains (not a row of an array), on
+        # the compiled engine whose batch it is compared with (the numpy batch equals that
+        # batch above); the numpy loop's three 1-s runs cost ~1.5 CPU s
         np.testing.assert_allclose(b.pose[:, i], one.pose[:, 0], rtol=0, atol=ATOL)
 
 
