@@ -613,12 +613,17 @@ def test_bad_input_through_a_notebook_is_named(params, ename, pattern, tmp_path)
     from pathlib import Path
 
     pm = pytest.importorskip("papermill")
+    # papermill on this process's warm kernel, in a new session (tests/_warm_kernel.py): what
+    # reaches the user is tested here, not a kernel's start (~1.5 CPU s each of the three)
+    import _warm_kernel
+
     notebooks = Path(__file__).resolve().parent.parent / "notebooks"
     with pytest.raises(pm.PapermillExecutionError) as err:
-        pm.execute_notebook(str(notebooks / "single_robot.ipynb"),
-                            str(tmp_path / "executed.ipynb"),
-                            parameters=dict(params, output_dir=str(tmp_path)),
-                            cwd=str(notebooks), progress_bar=False, kernel_name="python3")
+        _warm_kernel.execute_notebook(str(notebooks / "single_robot.ipynb"),
+                                      str(tmp_path / "executed.ipynb"),
+                                      parameters=dict(params, output_dir=str(tmp_path)),
+                                      cwd=str(notebooks), progress_bar=False,
+                                      kernel_name="python3")
     assert err.value.ename == ename
     assert re.search(pattern, err.value.evalue), err.value.evalue
     assert not (tmp_path / "metrics").exists() or not any((tmp_path / "metrics").iterdir())
