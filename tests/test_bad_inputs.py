@@ -335,7 +335,9 @@ def test_position_envelope_without_wheel_states():
 
     with pytest.raises(SimulationDiverged, match=r"robot 'robot0', quantity position error = "
                        r".* past the bound"):
-        simulate(circle(), runaway, t_final=60.0, dynamics=False, wheel_limit=None,
+        # t_final = 10 s, not 60: the bound is 100 x the distance travelled in t_final, so the
+        # runaway meets it at 4.7 s instead of 7.1 s of the numpy loop's steps (measured)
+        simulate(circle(), runaway, t_final=10.0, dynamics=False, wheel_limit=None,
                  record="metrics")
 
 
