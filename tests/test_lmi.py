@@ -118,3 +118,21 @@ def test_bad_arguments_raise():
         LmiProblem(3, [], _lyapunov(A_STABLE), solver="MOSEK")
     with pytest.raises(ValueError, match="sense"):
         Block("x", sense="<=0")
+
+
+def test_a_first_solver_that_stops_short_falls_back_to_the_second(monkeypatch):
+    # what adaptive._pdc_largest meets at a bisection boundary (CLARABEL optimal_inaccurate,
+    # then SCS): here CLARABEL is stopped after 2 iterations, so its status is not optimal
+    from formation_lib.control import lmi
+
+    def problem():
+        return LmiProblem(3, [], _lyapunov(A_STABLE), objective=lambda X, M: -sum(
+            X[i, i] for i in range(3)), margin=1e-3)
+
+    full = problem().solve(0.2)
+    monkeypatch.setitem(lmi._SOLVER_OPTIONS, "CLARABEL", {"max_iter": 2})
+    short = problem()
+    assert not short.is_feasible(0.2)  # the bisection does not fall back: "not at this rate"
+    sol = short.solve(0.2)
+    assert (full.solver, sol.solver) == ("CLARABEL", "SCS")
+    np.testing.assert_allclose(sol.X, full.X, atol=1e-5)  # SCS at eps 1e-9, as above
