@@ -410,36 +410,63 @@ def test_envelope_bound_grows_with_the_initial_wheel_speeds():
 # --- item 3: interrupt and progress ---------------------------------------------------------
 
 _LONG_RUN = textwrap.dedent("""
-    import sys
+    import sys, time
     from formation_lib import circle, simulate
-    from formation_lib.sim import engine
-    engine.warm_up()  # load or compile the kernel before saying it runs
-    print("running", flush=True)
-    simulate(circle(), t_final=1e6, record="metrics", engine="numba")  # ~1e9 steps, minutes
+    from formation_lib.sim import engine, progress
+
+    class FirstChunk(progress.Progress):
+        # the engine reports here between chunks: "running" once the kernel's chunk loop is
+        # entered, so the signal cannot land in a set-up phase (warm-up, plan, first call)
+        said = False
+
+        def update(self, i):
+            if not FirstChunk.said:
+                FirstChunk.said = True
+                print("running", flush=True)
+            super().update(i)
+
+    progress.Progress = FirstChunk  # the engine imports it at each run
+    engine.warm_up()
+    try:
+        simulate(circle(), t_final=1e6, record="metrics", engine="numba")  # ~1e9 steps, minutes
+    except KeyboardInterrupt:
+        print("interrupted", time.time(), flush=True)  # the instant control is back in Python
+        raise
     print("finished", flush=True)
 """)
 
 
+@pytest.mark.skipif(sys.platform == "win32", reason="SIGINT to a child process and select()")
 def test_sigint_stops_a_compiled_run_within_a_second_or_two():
+    import select
+
     proc = subprocess.Popen([sys.executable, "-c", _LONG_RUN], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
-        line = proc.stdout.readline()  # bounded: warm_up takes seconds, the timeout below
+        # 120 s: import and warm-up take ~1.5 s idle; a child that never enters the chunk
+        # loop fails here instead of running its 1e6 s
+        assert select.select([proc.stdout], [], [], 120.0)[0], "no first chunk in 120 s"
+        line = proc.stdout.readline()
         assert line.strip() == "running", proc.stderr.read()
-        time.sleep(0.5)  # the kernel is inside its first chunks now
+        time.sleep(0.2)  # some chunks later: the signal lands inside the loop, not at its start
         assert proc.poll() is None
-        sent = time.perf_counter()
+        sent = time.time()
         proc.send_signal(signal.SIGINT)
-        # 3 s: a chunk is ~50 ms of one core; the margin is for a machine shared by many jobs
-        _, err = proc.communicate(timeout=3.0)
-        elapsed = time.perf_counter() - sent
+        # the process's exit is not what is timed: the interpreter's teardown after the
+        # interrupt is ~0.3 s of one core idle (1.2 M objects, numba and scipy loaded, measured
+        # with strace) and took more than 3 s under load; 60 s only bounds a hung child
+        out, err = proc.communicate(timeout=60.0)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
     assert proc.returncode != 0
     assert "KeyboardInterrupt" in err
-    assert elapsed < 3.0
+    stamp = out.split()
+    assert stamp[:1] == ["interrupted"], (out, err)
+    # 2 s: one chunk is 25 ms of one core idle, 250 ms under heavy load (engine._CHUNK_WORK);
+    # the rest is margin for the child's scheduling on a machine shared by many jobs
+    assert float(stamp[1]) - sent < 2.0
 
 
 def test_chunked_compiled_run_is_bit_identical(monkeypatch):
