@@ -453,8 +453,10 @@ def test_sigint_stops_a_compiled_run_within_a_second_or_two():
         sent = time.time()
         proc.send_signal(signal.SIGINT)
         # the process's exit is not what is timed: the interpreter's teardown after the
-        # interrupt is ~0.3 s of one core idle (1.2 M objects, numba and scipy loaded, measured
-        # with strace) and took more than 3 s under load; 60 s only bounds a hung child
+        # interrupt is ~0.3 s of one core idle (1.2 M objects, numba and scipy loaded; strace
+        # shows no system calls in it) and 0.7-2.3 s with 3 busy loops added at load ~5, where
+        # the interrupt itself reached Python 14-110 ms after the signal (measured); 60 s only
+        # bounds a hung child
         out, err = proc.communicate(timeout=60.0)
     finally:
         if proc.poll() is None:
