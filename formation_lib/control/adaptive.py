@@ -37,18 +37,15 @@ import functools
 import math
 import sys
 import warnings
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
-from formation_lib._compiled import CURVE_KIND
 from formation_lib.control.conditions import VELOCITY_TOL, Region, input_bound
 from formation_lib.control.kanayama_lmi import KanayamaLmiSpec, design_kanayama_lmi
 from formation_lib.control.lmi import LmiError, LmiInfeasibleError
 from formation_lib.control.pdc import PdcSpec, _pdc_problem, design_pdc, pdc_rules
 from formation_lib.control.stored import stored_design
-from formation_lib.reference.curves import ParametricCurve
 
 __all__ = ["VelocityRange", "reference_velocities", "candidate_regions", "certified_design",
            "ALPHA_TOL"]
@@ -85,9 +82,6 @@ def reference_velocities(reference, t_final: float, n_samples: int = _SAMPLES) -
     between consecutive samples (for a signal of derivative at most ``D``, the excursion beyond
     the sampled extremes is below ``D h``, about that change).
 
-    A built-in curve's result is memoised (:func:`_memo_key`): a run resolves its controller
-    once in the library and once more in its check, each sampling ~0.1 s of Python.
-
     Raises
     ------
     ValueError
@@ -96,40 +90,6 @@ def reference_velocities(reference, t_final: float, n_samples: int = _SAMPLES) -
     if isinstance(t_final, bool) or not isinstance(t_final, int | float) \
             or not math.isfinite(t_final) or t_final < 0:
         raise ValueError(f"t_final must be a finite number >= 0 s, got {t_final!r}")
-    key = _memo_key(reference, t_final, n_samples)
-    if key is None:
-        return _sample(reference, t_final, n_samples)
-    if key in _MEMO:
-        _MEMO.move_to_end(key)
-        return _MEMO[key]
-    _MEMO[key] = out = _sample(reference, t_final, n_samples)
-    if len(_MEMO) > _MEMO_SIZE:
-        _MEMO.popitem(last=False)
-    return out
-
-
-_MEMO_SIZE = 64  # a sweep's distinct curves and run lengths; an entry is ~1 kB
-_MEMO: OrderedDict = OrderedDict()  # LRU of reference_velocities results (frozen, shared safely)
-
-
-def _memo_key(reference, t_final: float, n_samples: int) -> tuple | None:
-    """Everything :func:`_sample` reads of a built-in curve, or None (not memoised).
-
-    Only an exact :class:`ParametricCurve` made by ``circle``, ``line`` or ``lemniscate``: its
-    path is a pure function of its closed-form rows (as the compiled engine assumes), and
-    ``names`` and ``min_speed`` are all else it reads. A formation is not memoised: its follower
-    headings are integrated lazily in chunks set by the times asked before (round-off depends
-    on that history), and sampling extends that integration for the object's later use.
-    """
-    form = getattr(reference, "closed_form", None)
-    if type(reference) is not ParametricCurve or form is None or form[0] not in CURVE_KIND:
-        return None
-    params = np.asarray(form[1], dtype=float)
-    return (form[0], params.shape, params.tobytes(), reference.names, reference.min_speed,
-            float(t_final), int(n_samples))
-
-
-def _sample(reference, t_final: float, n_samples: int) -> VelocityRange:
     times = np.linspace(0.0, float(t_final), n_samples if t_final > 0 else 1)
     v = np.empty((len(times), reference.n_robots))
     w = np.empty_like(v)
