@@ -335,7 +335,9 @@ def test_position_envelope_without_wheel_states():
 
     with pytest.raises(SimulationDiverged, match=r"robot 'robot0', quantity position error = "
                        r".* past the bound"):
-        simulate(circle(), runaway, t_final=60.0, dynamics=False, wheel_limit=None,
+        # t_final = 10 s, not 60: the bound is 100 x the distance travelled in t_final, so the
+        # runaway meets it at 4.7 s instead of 7.1 s of the numpy loop's steps (measured)
+        simulate(circle(), runaway, t_final=10.0, dynamics=False, wheel_limit=None,
                  record="metrics")
 
 
@@ -343,13 +345,15 @@ def test_position_envelope_without_wheel_states():
 def test_valid_extremes_still_run(engine):
     e0 = (0.0, -0.5, 0.0)
     # huge Kanayama gains that saturate: the references chatter inside the limit, no blow-up
-    huge = simulate(circle(), Kanayama(np.array([1e6, 1e6, 1e6])), t_final=2.0,
+    # numpy: 1-s runs (2 s before, 10 s on numba): the python loop is slow, every property
+    # below holds at every instant, and the three maxima checked (wheel speed 16.39 rad/s here,
+    # position error 1e6 m, wheel speed 1.011e-6 rad/s) are the same over 1 s as over 2 s
+    long = 10.0 if engine == "numba" else 1.0
+    huge = simulate(circle(), Kanayama(np.array([1e6, 1e6, 1e6])), t_final=min(long, 2.0),
                     initial_error=e0, engine=engine, record="metrics")
     assert np.isfinite(huge["max_position_error_m"][0])
     assert huge["max_wheel_speed_rad_s"][0] < 15.0 * 1.135 + 1.0  # limit, overshoot, chatter
     # a 1e6 m initial error: the robot drives towards its reference at the wheel limit
-    # (numpy: 2 s, not 10 s: the property holds at every instant and the python loop is slow)
-    long = 10.0 if engine == "numba" else 2.0
     far = simulate(circle(), t_final=long, initial_error=(1e6, 0.0, 0.0), engine=engine,
                    record="metrics")
     assert far["initial_position_error_m"][0] == 1e6
@@ -406,36 +410,65 @@ def test_envelope_bound_grows_with_the_initial_wheel_speeds():
 # --- item 3: interrupt and progress ---------------------------------------------------------
 
 _LONG_RUN = textwrap.dedent("""
-    import sys
+    import sys, time
     from formation_lib import circle, simulate
-    from formation_lib.sim import engine
-    engine.warm_up()  # load or compile the kernel before saying it runs
-    print("running", flush=True)
-    simulate(circle(), t_final=1e6, record="metrics", engine="numba")  # ~1e9 steps, minutes
+    from formation_lib.sim import engine, progress
+
+    class FirstChunk(progress.Progress):
+        # the engine reports here between chunks: "running" once the kernel's chunk loop is
+        # entered, so the signal cannot land in a set-up phase (warm-up, plan, first call)
+        said = False
+
+        def update(self, i):
+            if not FirstChunk.said:
+                FirstChunk.said = True
+                print("running", flush=True)
+            super().update(i)
+
+    progress.Progress = FirstChunk  # the engine imports it at each run
+    engine.warm_up()
+    try:
+        simulate(circle(), t_final=1e6, record="metrics", engine="numba")  # ~1e9 steps, minutes
+    except KeyboardInterrupt:
+        print("interrupted", time.time(), flush=True)  # the instant control is back in Python
+        raise
     print("finished", flush=True)
 """)
 
 
+@pytest.mark.skipif(sys.platform == "win32", reason="SIGINT to a child process and select()")
 def test_sigint_stops_a_compiled_run_within_a_second_or_two():
+    import select
+
     proc = subprocess.Popen([sys.executable, "-c", _LONG_RUN], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
-        line = proc.stdout.readline()  # bounded: warm_up takes seconds, the timeout below
+        # 120 s: import and warm-up take ~1.5 s idle; a child that never enters the chunk
+        # loop fails here instead of running its 1e6 s
+        assert select.select([proc.stdout], [], [], 120.0)[0], "no first chunk in 120 s"
+        line = proc.stdout.readline()
         assert line.strip() == "running", proc.stderr.read()
-        time.sleep(0.5)  # the kernel is inside its first chunks now
+        time.sleep(0.2)  # some chunks later: the signal lands inside the loop, not at its start
         assert proc.poll() is None
-        sent = time.perf_counter()
+        sent = time.time()
         proc.send_signal(signal.SIGINT)
-        # 3 s: a chunk is ~50 ms of one core; the margin is for a machine shared by many jobs
-        _, err = proc.communicate(timeout=3.0)
-        elapsed = time.perf_counter() - sent
+        # the process's exit is not what is timed: the interpreter's teardown after the
+        # interrupt is ~0.3 s of one core idle (1.2 M objects, numba and scipy loaded; strace
+        # shows no system calls in it) and 0.7-2.3 s with 3 busy loops added at load ~5, where
+        # the interrupt itself reached Python 14-110 ms after the signal (measured); 60 s only
+        # bounds a hung child
+        out, err = proc.communicate(timeout=60.0)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
     assert proc.returncode != 0
     assert "KeyboardInterrupt" in err
-    assert elapsed < 3.0
+    stamp = out.split()
+    assert stamp[:1] == ["interrupted"], (out, err)
+    # 2 s: one chunk is 25 ms of one core idle, 250 ms under heavy load (engine._CHUNK_WORK);
+    # the rest is margin for the child's scheduling on a machine shared by many jobs
+    assert float(stamp[1]) - sent < 2.0
 
 
 def test_chunked_compiled_run_is_bit_identical(monkeypatch):
@@ -477,14 +510,17 @@ def _peak_bytes(t_final: float, **kw) -> int:
 
 
 @pytest.mark.parametrize("engine, short, long", [("numba", 20.0, 200.0),
-                                                 ("numpy", 0.5, 3.0)])
+                                                 ("numpy", 0.5, 2.0)])
 def test_metrics_memory_does_not_grow_with_the_run(engine, short, long):
     kw = dict(engine=engine, dynamics=engine == "numba", initial_error=(0.0, -0.5, 0.0))
-    small = _peak_bytes(t_final=short, **kw)
+    # the short run twice: the numpy engine's first traced run holds ~90 kB once (measured),
+    # which hid a leak of up to 4 float64 per sample when the first was the one compared
+    small = min(_peak_bytes(t_final=short, **kw) for _ in range(2))
     big = _peak_bytes(t_final=long, **kw)
-    # the long run has 2500 (numpy) or 180,000 (numba) more samples: one float64 per sample
-    # would add 20 kB or 1.4 MB; the peak may differ only by allocator noise (8 kB). (numpy at
-    # 1.5/6 s cost 10 min under load with tracemalloc on: 0.5/3 s discriminates as well)
+    # the long run has 1500 (numpy) or 180,000 (numba) more samples: one float64 per sample
+    # would add 12 kB or 1.4 MB; the peak may differ only by allocator noise (8 kB). (numpy at
+    # 1.5/6 s cost 10 min under load with tracemalloc on; 0.5/2 s fails on a leak of one
+    # float64 per sample, an array.array('d') appended in MetricStream.update, tried)
     assert big - small < 8192, (small, big)
 
 
@@ -610,12 +646,17 @@ def test_bad_input_through_a_notebook_is_named(params, ename, pattern, tmp_path)
     from pathlib import Path
 
     pm = pytest.importorskip("papermill")
+    # papermill on this process's warm kernel, in a new session (tests/_warm_kernel.py): what
+    # reaches the user is tested here, not a kernel's start (~1.5 CPU s each of the three)
+    import _warm_kernel
+
     notebooks = Path(__file__).resolve().parent.parent / "notebooks"
     with pytest.raises(pm.PapermillExecutionError) as err:
-        pm.execute_notebook(str(notebooks / "single_robot.ipynb"),
-                            str(tmp_path / "executed.ipynb"),
-                            parameters=dict(params, output_dir=str(tmp_path)),
-                            cwd=str(notebooks), progress_bar=False, kernel_name="python3")
+        _warm_kernel.execute_notebook(str(notebooks / "single_robot.ipynb"),
+                                      str(tmp_path / "executed.ipynb"),
+                                      parameters=dict(params, output_dir=str(tmp_path)),
+                                      cwd=str(notebooks), progress_bar=False,
+                                      kernel_name="python3")
     assert err.value.ename == ename
     assert re.search(pattern, err.value.evalue), err.value.evalue
     assert not (tmp_path / "metrics").exists() or not any((tmp_path / "metrics").iterdir())
