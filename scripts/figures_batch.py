@@ -68,6 +68,7 @@ import sys
 import tempfile
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -246,11 +247,12 @@ def _execute_notebook(run: Run, notebooks: Path, output_dir: Path, out_nb: Path,
         # "immediate": the kernel is killed once its last cell has finished (every file it
         # wrote is closed by then) instead of a graceful exit that costs ~1-3 s of teardown
         # IPC kernels, each with its own socket folder (formation_lib.runner: no TCP warning,
-        # no port collisions between the batch's parallel kernels)
+        # no port collisions between the batch's parallel kernels); launched through the
+        # batch's gate (_GATE), which an interrupt closes before it kills the kernels
         pm.execute_notebook(str(notebooks / run.notebook), str(out_nb), parameters=params,
                             cwd=str(notebooks), progress_bar=False, kernel_name="python3",
                             shutdown_kernel="immediate",
-                            kernel_manager_class=kernel_manager_class())
+                            kernel_manager_class=_gated(kernel_manager_class()))
     except pm.PapermillExecutionError as exc:
         raise RunFailed(
             f"make figures: run {run.name!r} of notebooks/{run.notebook} failed in cell "
@@ -362,6 +364,49 @@ def kill_kernels(grace: float = 3.0) -> int:
     return len(me.children(recursive=True))
 
 
+class KernelGate:
+    """The batch's kernel launches, one at a time, until :meth:`close`: after that none starts.
+
+    An interrupt closes the gate before it kills the kernels, so the kill sees every kernel the
+    batch will ever have: a run thread that was about to launch one is refused instead. Without
+    it the cleanup had to wait for the run threads to end before a second sweep, and a thread
+    whose kernel was killed mid-cell never ends: nbclient blocks in a socket poll without a
+    timeout (its liveness check runs on the same event loop), so every Ctrl-C during a cell
+    waited out the whole join deadline (10 s).
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._closed = False
+
+    def close(self) -> None:
+        with self._lock:  # waits for a launch under way: its process exists after this
+            self._closed = True
+
+    @contextmanager
+    def launching(self):
+        with self._lock:
+            if self._closed:
+                raise RuntimeError("make figures: the batch is stopping; no new kernel")
+            yield
+
+
+_GATE = KernelGate()
+
+
+def _gated(manager_class):
+    """``manager_class`` whose kernel process is started through :data:`_GATE`."""
+
+    class GatedKernelManager(manager_class):
+        async def _async_launch_kernel(self, kernel_cmd, **kw):
+            # the local provisioner's launch is a Popen (no await inside): the lock is held
+            # for the process creation only, on this run thread's own event loop
+            with _GATE.launching():
+                await super()._async_launch_kernel(kernel_cmd, **kw)
+
+    return GatedKernelManager
+
+
 class BatchInterrupted(BaseException):
     """SIGINT or SIGTERM during a batch (a BaseException, like KeyboardInterrupt)."""
 
@@ -458,11 +503,14 @@ def _run_all(runs: list[Run], paths: Paths, stage: Path, jobs: int, overrides: d
     except BaseException:
         stop.set()
         with DeferredSignals():  # a second Ctrl-C must not cut the cleanup short
+            _GATE.close()  # no kernel starts after this: the sweep below sees them all
             kill_kernels()
-            deadline = time.monotonic() + 10.0
+            # the run threads are daemons; a moment for those that end on their dead kernel
+            # (papermill then writes the executed notebook that _publish_executed marks
+            # FAILED), not a wait for one blocked on it for good (KernelGate)
+            deadline = time.monotonic() + 1.0
             for t in threads:
                 t.join(timeout=max(0.0, deadline - time.monotonic()))
-            kill_kernels()  # one may have started while the first sweep ran
         raise
     return durations
 
