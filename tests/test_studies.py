@@ -94,13 +94,22 @@ def test_formation_report_flags_only_the_crossing_run(tmp_path):
     assert all(r["holds"] for r in payload["claims"]) and "FAILS" not in text
 
 
+# What these runs check is the headless mechanism: papermill parameters reach the study, every
+# figure and the metrics JSON go to output_dir, nothing else. So each runs the smallest study that
+# still makes every file the test names (every plane and controller of the basins, the GIF, the
+# robustness study's sweep, case and sampled figures with a noisy case), on the compiled engine
+# (the numpy paths: test_map_is_reproducible_bit_for_bit, test_basin_report_writes_its_json,
+# test_engine). What the studies compute is checked by the tests above, by
+# test_run_command (a notebook's metrics equal a direct call) and by nbval (the defaults).
+# 50 s of wall on an idle machine before (numpy engine, the robustness defaults), ~20 s now.
 NOTEBOOK_RUNS = {
-    "basins.ipynb": dict(n=3, t_final=2.0, compare_unlimited=False, engine="numpy"),
+    "basins.ipynb": dict(n=2, t_final=2.0, compare_unlimited=False, engine="auto"),
     "larger_formations.ipynb": dict(runs=["wedge5_circle", "chain_circle", "collision_circle"],
                                     t_final=2.0, chain_t_final=1.0, gif_run="wedge5_circle",
-                                    engine="numpy"),
+                                    engine="auto"),
     "explore.ipynb": dict(t_final=2.0),
-    "robustness.ipynb": dict(t_final=2.0),
+    "robustness.ipynb": dict(t_final=2.0, n_sample=2, sweep_points=2, noise_levels=[0.0, 0.05],
+                             control_periods=[0.05]),
 }
 
 
