@@ -47,52 +47,54 @@ designs: $(STAMP)
 notebooks: $(STAMP)
 	FORMATION_LIB_COMPILE_NOTICE=0 $(PY) scripts/execute_notebooks.py
 
-# Unit tests, then nbval over copies of the committed notebooks in a temporary folder (so the
-# re-executed notebooks write their figures there, not into figures/). pytest exits 5 when it
-# collected no test; that is a failure here, said out loud. Both run on $(TEST_JOBS) workers
-# (pytest-xdist). The unit tests: --dist loadgroup, a test file per work unit unless its tests
-# name their own group, the longest units first (tests/conftest.py); --no-loadscope-reorder keeps
-# that order (xdist would sort the units by their number of tests). nbval: --dist loadfile keeps
-# a notebook's cells on one worker; the longest notebooks first (NBVAL_FIRST, measured; pytest
-# drops the repeated paths). The unit tests load no nbval plugin (-p no:nbval): its import of
-# nbformat would build jsonschema's IRI grammar in every process (~2.5 s of CPU each), which
-# the test processes skip (tests/conftest.py: formation_lib.runner.skip_iri_grammar).
+# The unit tests and nbval (over copies of the committed notebooks in a temporary folder, so the
+# re-executed notebooks write their figures there, not into figures/) in ONE pytest session on
+# $(TEST_JOBS) workers (pytest-xdist): one start-up instead of two, and the notebooks' cells
+# pack with the unit tests instead of running after them with a worker idle at the end.
+# --dist loadgroup: a work unit per test file unless its tests name their own group, one group
+# per notebook (its cells stay on one worker, in order), the longest units first
+# (tests/conftest.py: FIRST, measured); --no-loadscope-reorder keeps that order (xdist would
+# sort the units by their number of tests). tests/conftest.py keeps MPLBACKEND=Agg (set here for
+# the tests) away from nbval's kernels: the committed outputs hold the inline backend's images.
+# pytest exits 5 when it collected no test, and conftest makes "--nbval collected no notebook
+# cell" an error: both are failures here, said out loud. (nbval's plugin imports nbformat before
+# tests/conftest.py can skip jsonschema's IRI grammar, ~2.5 s of CPU per process: paid once, by
+# the session's three processes, as the separate nbval session paid it before.)
 # Before the fan-out, one process compiles the simulation kernels into numba's disk cache (~85 s
 # of CPU on a cold cache, as on CI's clean clone; ~4 s to load them when warm): otherwise both
 # workers, and every notebook kernel started meanwhile, compile the same kernels at once.
 # FORMATION_LIB_CACHE_DIR (formation_lib.diskcache) is one fresh folder for the whole target, so
 # each slow deterministic solve (the paper-literal verdict, a PDC design) runs once per
-# `make test`, not once per worker and notebook kernel; PORTABLE=1 gives nbval its own.
-# PORTABLE=1 runs the nbval part under the portable dispatch profile of
-# scripts/check_portability.py (numpy without its widest SIMD paths, numba for a generic CPU,
-# a fresh numba cache): the notebooks' committed outputs must not depend on the CPU either.
-# (tests/test_portability.py, in every `make test`, re-runs part of the figures batch so.)
+# `make test`, not once per worker and notebook kernel.
+# PORTABLE=1 runs nbval as a second session after the unit tests, under the portable dispatch
+# profile of scripts/check_portability.py (numpy without its widest SIMD paths, numba for a
+# generic CPU, a fresh numba cache, its own FORMATION_LIB_CACHE_DIR): the notebooks' committed
+# outputs must not depend on the CPU either. (tests/test_portability.py, in every `make test`,
+# re-runs part of the figures batch so.)
 TEST_JOBS ?= 2
 PORTABLE ?=
-PROFILE_CMD := $(if $(filter 1 yes true,$(PORTABLE)),$(PY) scripts/check_portability.py --exec,)
-NBVAL_CACHE := $(if $(filter 1 yes true,$(PORTABLE)),nbval-cache,cache)
-NBVAL_FIRST := larger_formations paper_calibration basins robustness pdc_design
+IS_PORTABLE := $(filter 1 yes true,$(PORTABLE))
 WARM_UP := from formation_lib import circle, simulate; from formation_lib.sim import engine; \
   simulate(circle(), t_final=0.01); engine.KERNEL = "vector"; \
   simulate(circle(radius=[1.0, 2.0]), t_final=0.01)
+NBVAL_ARGS := --nbval --nbval-sanitize-with tests/nbval_sanitize.cfg "$$tmp"/notebooks/*.ipynb
 test: $(STAMP)
 	@$(PY) -m ruff check formation_lib tests benchmarks scripts notebooks || exit 1
 	@$(VENV)/bin/lint-imports --no-cache || exit 1
 	@tmp="$$(mktemp -d)"; trap 'rm -rf "$$tmp"' EXIT; mkdir "$$tmp/cache" "$$tmp/nbval-cache"; \
 	export FORMATION_LIB_CACHE_DIR="$$tmp/cache"; \
 	FORMATION_LIB_COMPILE_NOTICE=0 $(PY) -c '$(WARM_UP)' || exit 1; \
-	MPLBACKEND=Agg $(PY) -m pytest -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder \
-	  -p no:nbval; \
+	mkdir -p "$$tmp/notebooks"; cp notebooks/*.ipynb "$$tmp/notebooks/"; \
+	MPLBACKEND=Agg $(PY) -m pytest -n $(TEST_JOBS) \
+	  --dist loadgroup --no-loadscope-reorder tests $(if $(IS_PORTABLE),-p no:nbval,$(NBVAL_ARGS)); \
 	rc=$$?; if [ $$rc -eq 5 ]; then echo "ERROR: pytest collected no tests (exit 5)"; exit 1; fi; \
 	[ $$rc -eq 0 ] || exit $$rc; \
-	mkdir -p "$$tmp/notebooks"; cp notebooks/*.ipynb "$$tmp/notebooks/"; \
-	FORMATION_LIB_CACHE_DIR="$$tmp/$(NBVAL_CACHE)" FORMATION_LIB_COMPILE_NOTICE=0 $(PROFILE_CMD) \
-	  $(PY) -m pytest --nbval -n $(TEST_JOBS) --dist loadfile --no-loadscope-reorder \
-	  -p no:cacheprovider -c pyproject.toml --rootdir "$$tmp" \
-	  --nbval-sanitize-with tests/nbval_sanitize.cfg \
-	  $(foreach nb,$(NBVAL_FIRST),"$$tmp/notebooks/$(nb).ipynb") "$$tmp"/notebooks/*.ipynb; rc=$$?; \
+	$(if $(IS_PORTABLE),FORMATION_LIB_CACHE_DIR="$$tmp/nbval-cache" FORMATION_LIB_COMPILE_NOTICE=0 \
+	  $(PY) scripts/check_portability.py --exec \
+	  $(PY) -m pytest -n $(TEST_JOBS) --dist loadfile -p no:cacheprovider -c pyproject.toml \
+	  --rootdir "$$tmp" $(NBVAL_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "ERROR: nbval collected no notebook cells (exit 5)"; exit 1; fi; \
-	exit $$rc
+	exit $$rc,exit 0)
 
 test-fast: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest -m "not notebook and not slow"

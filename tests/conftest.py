@@ -61,7 +61,8 @@ def repository_state():
 # then the rest in file order. test_scenarios' Kanayama-LMI sweeps and test_pdc's literal
 # verdict are units of their own (xdist_group marks there), so neither module is one long tail.
 FIRST = ("tests/test_portability.py", "tests/test_studies.py", "tests/test_batch_faults.py",
-         "tests/test_notebooks.py", "scenarios[kanayama-lmi]", "tests/test_pdc.py",
+         "tests/test_notebooks.py", "nbval:larger_formations", "scenarios[kanayama-lmi]",
+         "nbval:paper_calibration", "tests/test_pdc.py",
          "run_command[pdc_design]", "tests/test_run_command.py", "tests/test_architecture.py",
          "tests/test_bad_inputs.py", "tests/test_engine.py", "tests/test_vkernel.py",
          "tests/test_scenarios.py", "tests/test_stored_designs.py", "run_command[single_robot]",
@@ -72,7 +73,7 @@ def _group(item) -> str:
     mark = item.get_closest_marker("xdist_group")
     if mark is not None:
         return str(mark.args[0] if mark.args else mark.kwargs.get("name", "default"))
-    return item.nodeid.split("::", 1)[0]
+    return _nbval_group(item) or item.nodeid.split("::", 1)[0]
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -89,8 +90,8 @@ def pytest_collection_modifyitems(config, items):
     def rank(name: str) -> tuple[int, int]:
         if name in FIRST:
             return (0, FIRST.index(name))
-        heavy = any(i.get_closest_marker("notebook") or i.get_closest_marker("slow")
-                    for i in groups[name])
+        heavy = name.startswith("nbval:") or any(
+            i.get_closest_marker("notebook") or i.get_closest_marker("slow") for i in groups[name])
         return (1 if heavy else 2, 0)
 
     items[:] = [i for name in sorted(groups, key=rank) for i in groups[name]]
@@ -118,3 +119,59 @@ def pytest_unconfigure(config):
     while _OWN_CACHE:
         shutil.rmtree(_OWN_CACHE.pop(), ignore_errors=True)
         os.environ.pop("FORMATION_LIB_CACHE_DIR", None)
+
+
+# --- nbval in the same session (fastproc, issue 20 item 6; `make test`) --------------------------
+# `make test` runs the unit tests and nbval (over copies of the committed notebooks) as one pytest
+# session on the same workers: one start-up instead of two, and the notebooks pack with the unit
+# tests instead of running after them with one worker idle at the end. What that needs:
+# - a notebook's cells stay on one worker, in order: one xdist group per notebook
+#   (``nbval:<stem>``, ranked by FIRST above like any unit; not ``[...]``: xdist takes a name
+#   that ends in "]" for a parametrize id and makes every test of it a unit of its own);
+# - nbval's kernels must not inherit MPLBACKEND=Agg (set above and by the Makefile for the
+#   tests): the committed outputs hold the inline backend's images, so an Agg kernel would print
+#   figure reprs instead and fail every plotting cell; and they get FORMATION_LIB_COMPILE_NOTICE=0
+#   (what the separate nbval session had), the unit tests keep the notice;
+# - "no notebook cell collected" must still fail (pytest's exit 5 cannot say it when the unit
+#   tests were collected): with --nbval, a collection without a notebook cell is an error.
+
+
+def _nbval_group(item) -> str | None:
+    path = getattr(item, "path", None)
+    return f"nbval:{path.stem}" if path is not None and path.suffix == ".ipynb" else None
+
+
+def _kernels_without_agg() -> None:
+    try:
+        from nbval import kernel as nbval_kernel
+    except ImportError:  # nbval not installed: nothing to start
+        return
+    start = nbval_kernel.start_new_kernel
+    if getattr(start, "_formation_lib", False):
+        return
+
+    def start_new_kernel(*args, **kwargs):
+        env = dict(kwargs.pop("env", None) or os.environ)
+        env.pop("MPLBACKEND", None)  # the kernel's own default: ipykernel's inline backend
+        # a cold numba cache's one-line compile notice would be a cell output nbval compares
+        env["FORMATION_LIB_COMPILE_NOTICE"] = "0"
+        return start(*args, env=env, **kwargs)
+
+    start_new_kernel._formation_lib = True
+    nbval_kernel.start_new_kernel = start_new_kernel  # RunningKernel looks it up here
+
+
+def pytest_sessionstart(session):
+    if getattr(session.config.option, "nbval", False):
+        _kernels_without_agg()
+
+
+def pytest_collection_finish(session):
+    config = session.config
+    if not getattr(config.option, "nbval", False):
+        return
+    if getattr(config.option, "numprocesses", None) and not hasattr(config, "workerinput"):
+        return  # the xdist controller collects nothing; its workers check
+    if not any(_nbval_group(item) for item in session.items):
+        raise pytest.UsageError("--nbval: no notebook cell was collected (no notebook given, or "
+                                "none found): the notebooks' committed outputs went unchecked")
