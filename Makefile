@@ -57,9 +57,10 @@ notebooks: $(STAMP)
 # sort the units by their number of tests). tests/conftest.py keeps MPLBACKEND=Agg (set here for
 # the tests) away from nbval's kernels: the committed outputs hold the inline backend's images.
 # pytest exits 5 when it collected no test, and conftest makes "--nbval collected no notebook
-# cell" an error: both are failures here, said out loud. (nbval's plugin imports nbformat before
-# tests/conftest.py can skip jsonschema's IRI grammar, ~2.5 s of CPU per process: paid once, by
-# the session's three processes, as the separate nbval session paid it before.)
+# cell" an error: both are failures here, said out loud. nbval's plugin imports nbformat before
+# any conftest.py runs, and that import builds jsonschema's IRI grammar (~2.7 s of CPU in each of
+# the three processes): -p tests._skip_iri_plugin, imported before the other plugins, skips it
+# (formation_lib.runner.skip_iri_grammar, as the notebook runs do).
 # Before the fan-out, one process compiles the simulation kernels into numba's disk cache (~85 s
 # of CPU on a cold cache, as on CI's clean clone; ~4 s to load them when warm): otherwise both
 # workers, and every notebook kernel started meanwhile, compile the same kernels at once.
@@ -77,7 +78,10 @@ IS_PORTABLE := $(filter 1 yes true,$(PORTABLE))
 WARM_UP := from formation_lib import circle, simulate; from formation_lib.sim import engine; \
   simulate(circle(), t_final=0.01); engine.KERNEL = "vector"; \
   simulate(circle(radius=[1.0, 2.0]), t_final=0.01)
-NBVAL_ARGS := --nbval --nbval-sanitize-with tests/nbval_sanitize.cfg "$$tmp"/notebooks/*.ipynb
+# the sanitize file by its absolute path: nbval opens it when a notebook starts, and a unit test
+# run before on the same worker may have left it in another working folder
+NBVAL_ARGS := -p tests._skip_iri_plugin --nbval \
+  --nbval-sanitize-with "$(CURDIR)/tests/nbval_sanitize.cfg" "$$tmp"/notebooks/*.ipynb
 test: $(STAMP)
 	@$(PY) -m ruff check formation_lib tests benchmarks scripts notebooks || exit 1
 	@$(VENV)/bin/lint-imports --no-cache || exit 1
