@@ -125,7 +125,7 @@ def test_polynomial_atan2_within_two_ulps():
     # or pi: 2 ulps of max(|result|, pi/2) bounds both (a wrong branch or constant is 1e-3 off)
     from numba import njit
 
-    from formation_lib.sim._equations import atan2_poly
+    from formation_lib.sim._eq_trig import atan2_poly
 
     @njit
     def many(y, x, out):

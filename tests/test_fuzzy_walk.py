@@ -18,7 +18,9 @@ import pytest
 from numba import njit
 
 from formation_lib.sim import _vkernel
-from formation_lib.sim._equations import atan2_poly, fuzzy_rules, fuzzy_tree, store
+from formation_lib.sim._eq_laws import fuzzy_rules, fuzzy_tree
+from formation_lib.sim._eq_memory import store
+from formation_lib.sim._eq_trig import atan2_poly
 
 # sin(atan2(se, ce)) and se differ by the rounding of |(ce, se)| = 1 (a few ulps); through
 # the memberships (slopes <= 1 / box width >= 1/2 here) and gains ~1 that is <= 1e-15 on

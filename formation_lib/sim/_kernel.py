@@ -15,64 +15,18 @@ import numpy as np
 from numba import njit
 
 from formation_lib.sim import _layout as L
-from formation_lib.sim._equations import (
-    draw,
-    heading_part,
-    heading_step,
-    held_step,
-    load,
-    posture_error,
-    reference_part,
-    rk4_step,
-    sample_control,
-    sample_terms,
-    stage,
-    store,
-    store_flag,
-    wheel_noise,
-    wrap,
-)
+from formation_lib.sim._eq_laws import posture_error
+from formation_lib.sim._eq_memory import load, store
+from formation_lib.sim._eq_reference import heading_part, reference_part
+from formation_lib.sim._eq_sampled import heading_step, held_step, sample_control
+from formation_lib.sim._eq_samples import channel_views, fail_code, params, record, sample_terms
+from formation_lib.sim._eq_trig import wrap
+from formation_lib.sim._equations import draw, rk4_step, stage, wheel_noise
 
 jit = njit(cache=True, nogil=True, error_model="numpy")
 # for the per-sample functions: inlined at numba's IR level, so that a recorded step does not
 # spill some forty tuple members to the stack for a call (measured: metrics mode 8 % faster)
 ijit = njit(cache=True, nogil=True, error_model="numpy", inline="always")
-
-
-@ijit
-def record(j, r, n, s, th_r, ra, o, ch, want):
-    """Store sample j of robot r in the requested channels (C-contiguous (n_rec, n, width))."""
-    q = j * n + r
-    if want[L.CH_POSE]:
-        store(ch[L.CH_POSE], 3 * q, s[L.X])
-        store(ch[L.CH_POSE], 3 * q + 1, s[L.Y])
-        store(ch[L.CH_POSE], 3 * q + 2, s[L.TH])
-    if want[L.CH_RPOSE]:
-        store(ch[L.CH_RPOSE], 3 * q, ra[0])
-        store(ch[L.CH_RPOSE], 3 * q + 1, ra[1])
-        store(ch[L.CH_RPOSE], 3 * q + 2, th_r)
-    if want[L.CH_RVEL]:
-        store(ch[L.CH_RVEL], 2 * q, o[L.O_VR])
-        store(ch[L.CH_RVEL], 2 * q + 1, o[L.O_WR])
-    if want[L.CH_ERR]:
-        store(ch[L.CH_ERR], 3 * q, o[L.O_EX])
-        store(ch[L.CH_ERR], 3 * q + 1, o[L.O_EY])
-        store(ch[L.CH_ERR], 3 * q + 2, o[L.O_ETH])
-    # the two-wide channels (explicit: a loop indexing the tuples would spill them to memory)
-    if want[L.CH_CMD]:
-        store(ch[L.CH_CMD], 2 * q, o[L.O_VD])
-        store(ch[L.CH_CMD], 2 * q + 1, o[L.O_WD])
-    if want[L.CH_UR]:
-        store(ch[L.CH_UR], 2 * q, o[L.O_UR])
-        store(ch[L.CH_UR], 2 * q + 1, o[L.O_UL])
-    if want[L.CH_ETA]:
-        store(ch[L.CH_ETA], 2 * q, o[L.O_ER])
-        store(ch[L.CH_ETA], 2 * q + 1, o[L.O_EL])
-    if want[L.CH_TAU]:
-        store(ch[L.CH_TAU], 2 * q, o[L.O_TR])
-        store(ch[L.CH_TAU], 2 * q + 1, o[L.O_TL])
-    if want[L.CH_SAT]:
-        store_flag(ch[L.CH_SAT], q, o[L.O_SAT] != 0.0)
 
 
 # the cheap tests below admit every sample whose exact value could beat the running maximum:
@@ -145,28 +99,16 @@ def accumulate(acc, r, j, j_steady, frac, floor, o):
 
 
 @ijit
-def sample(j, r, n, s, hf, tp, ra, o, moving, ch, want, j_steady, frac, floor):
-    """Store sample j of robot r: the requested channels and/or the metrics."""
+def sample(j, r, n, s, hf, tp, ra, o, moving, recording):
+    """Store sample j of robot r: the requested channels and/or the metrics (``rec``: the
+    run's recording constants, :func:`_config`)."""
+    ch, want, j_steady, frac, floor = recording
     th_r = 0.0
     if want[L.CH_RPOSE]:
         th_r = wrap(hf) if moving else math.atan2(tp[L.Q_S], tp[L.Q_C])
     record(j, r, n, s, th_r, ra, o, ch, want)
     if want[L.N_CHANNELS]:
         accumulate(ch[L.N_CHANNELS], r, j, j_steady, frac, floor, o)
-
-
-@jit
-def fail_code(s):
-    """-1 if the state is finite, else the index of the first non-finite component."""
-    # a NaN or inf anywhere makes the sum non-finite (without dynamics the other 8 states stay
-    # exactly zero), so the per-component search runs only on failure
-    total = s[0] + s[1] + s[2] + s[3] + s[4] + s[5] + s[6] + s[7] + s[8] + s[9] + s[10]
-    if math.isfinite(total):
-        return -1
-    for q in range(L.N_STATE):
-        if not math.isfinite(s[q]):
-            return q
-    return 0
 
 
 @jit
@@ -190,13 +132,28 @@ def _stop(status, r, code, step, component):
 
 
 @jit
-def _tuple8(a, o):
-    return (a[o], a[o + 1], a[o + 2], a[o + 3], a[o + 4], a[o + 5], a[o + 6], a[o + 7])
+def _config(ints, floats, tables, channels, acc, up):
+    """The run's constants, one tuple for every robot's driver: steps (i0, i1, n_steps), dt,
+    every, law, fuzzy tables (raw views, with the scratch ``up``), plant/model/PID rows, limit,
+    clip, dynamics, the recording's (channels and which are recorded, :func:`channel_views`;
+    the metrics' j_steady, band fraction and floor), the envelope's wheel bound and squared
+    error bound."""
+    lo, hi, var, bits, F = tables
+    z = (lo.ctypes.data, hi.ctypes.data, var.ctypes.data, bits.ctypes.data, F.ctypes.data,
+         up.ctypes.data, lo.shape[0], bits.shape[0], F.shape[1])
+    ch, want = channel_views(channels, acc)
+    pl, md, pd = params(floats)
+    return (ints[L.I_STEP0], ints[L.I_STEP1], ints[L.I_N_STEPS], floats[L.FL_DT],
+            ints[L.I_EVERY], ints[L.I_LAW], z, pl, md, pd, floats[L.FL_LIMIT],
+            ints[L.I_CLIP] != 0, ints[L.I_DYN] != 0,
+            (ch, want, ints[L.I_J_STEADY], floats[L.FL_FRAC], floats[L.FL_FLOOR]),
+            floats[L.FL_WHEEL_BOUND], floats[L.FL_ERROR_BOUND2])
 
 
 @jit
-def _setup(r, rows, gains, state):
-    """Robot r's reference row, constant bearing's cos/sin, reading, gains and state."""
+def _setup(r, rows, gains, state, heading, i0, dt, every):
+    """Robot r's reference row, constant bearing's cos/sin, reading, gains, state, heading,
+    reference part at step i0, steps until its next recorded step and that sample's index."""
     rw = rows[r]
     row = (rw[0], rw[1], rw[2], rw[3], rw[4], rw[5], rw[6], rw[7], rw[8], rw[9],
            rw[10], rw[11], rw[12], rw[13])
@@ -204,30 +161,38 @@ def _setup(r, rows, gains, state):
     s = (state[r, 0], state[r, 1], state[r, 2], state[r, 3], state[r, 4],
          state[r, 5], state[r, 6], state[r, 7], state[r, 8], state[r, 9],
          state[r, 10])
-    return (row, math.cos(row[L.R_PHI0]), math.sin(row[L.R_PHI0]), mode,
-            mode == L.F_OFFSET or mode == L.F_DIRECT, row[L.R_D] if mode == L.F_OFFSET else 0.0,
-            row[L.R_D], (gains[r, 0], gains[r, 1], gains[r, 2]), s)
+    cph, sph = math.cos(row[L.R_PHI0]), math.sin(row[L.R_PHI0])
+    return (row, cph, sph, mode, mode == L.F_OFFSET or mode == L.F_DIRECT,
+            row[L.R_D] if mode == L.F_OFFSET else 0.0, row[L.R_D],
+            (gains[r, 0], gains[r, 1], gains[r, 2]), s, heading[r],
+            reference_part(row, cph, sph, i0 * dt, mode, False), (every - i0 % every) % every,
+            (i0 + every - 1) // every)
 
 
 @jit
-def robot(r, i0, i1, n_steps, dt, every, state, heading, rows, kind, gains, z, pl, md, pd,
-          limit, clip, dyn, ch, want, j_steady, frac, floor, status, wheel_bound,
-          error_bound2, noise=None):
-    """Integrate robot r from step i0 to i1 (one call per robot: its own loop).
+def _keep(state, heading, r, s, hf):
+    for q in range(L.N_STATE):
+        state[r, q] = s[q]
+    heading[r] = hf
+
+
+@jit
+def robot(r, state, heading, rows, gains, status, c, noise=None):
+    """Integrate robot r from step i0 to i1 (``c``: the run's constants, :func:`_config`; one
+    call per robot: its own loop).
 
     ``noise``: None, or (stream key, std [rad/s]) of the wheel-speed noise drawn at every step
     (``sim.noise``; draw index = step index) and held over it; None is removed at compile
     time, so the noiseless kernel carries no noise code."""
     if status[r, L.ST_CODE] != L.S_OK:
         return
+    i0, i1, n_steps, dt, every, kind, z, pl, md, pd, limit, clip, dyn, recording, wheel_bound, \
+        error_bound2 = c
     n = state.shape[0]
     na = kind != 0  # the fuzzy laws need e_theta at every stage
-    want_eth = want[L.CH_ERR]  # recorded: needed at the recorded steps only
-    row, cph, sph, mode, moving, od, d, g, s = _setup(r, rows, gains, state)
-    hf = heading[r]
-    tp = reference_part(row, cph, sph, i0 * dt, mode, False)
-    countdown = (every - i0 % every) % every  # steps until the next recorded one
-    j = (i0 + every - 1) // every  # its sample index
+    want_eth = recording[1][L.CH_ERR]  # recorded: needed at the recorded steps only
+    (row, cph, sph, mode, moving, od, d, g, s, hf, tp, countdown,
+     j) = _setup(r, rows, gains, state, heading, i0, dt, every)
     half = 0.5 * dt
     for i in range(i0, i1):
         rec = countdown == 0
@@ -243,7 +208,7 @@ def robot(r, i0, i1, n_steps, dt, every, state, heading, rows, kind, gains, z, p
             _stop(status, r, code, i, comp)
             break
         if rec:
-            sample(j, r, n, s, hf, tp, ra, o1, moving, ch, want, j_steady, frac, floor)
+            sample(j, r, n, s, hf, tp, ra, o1, moving, recording)
             j += 1
         ok = tp[L.Q_OK] and tm[L.Q_OK] and tb[L.Q_OK]
         s, hf, tp = s1, hf1, tb
@@ -255,47 +220,17 @@ def robot(r, i0, i1, n_steps, dt, every, state, heading, rows, kind, gains, z, p
             _stop(status, r, L.S_NONFINITE, i + 1, comp)
             break
     if status[r, L.ST_CODE] == L.S_OK and i1 == n_steps:
-        # envelope (issue 10): the final state, as the numpy loop checks it
+        # envelope (issue 10): the final state, as the numpy loop checks it; then its sample
         ra = heading_part(tp, hf, moving, od, d, False)
         e = posture_error(s, ra, False, False)
         code, comp = out_of_envelope(s, e[0], e[1], dyn, wheel_bound, error_bound2)
         if code != L.S_OK:
             _stop(status, r, code, n_steps, comp)
-    if status[r, L.ST_CODE] == L.S_OK and i1 == n_steps and n_steps % every == 0:
-        ra = heading_part(tp, hf, moving, od, d, False)
-        _, o1 = stage(s, ra, True, kind, g, z, pl, md, pd, limit, clip, dyn, False, None,
-                      n_steps * dt)
-        sample(n_steps // every, r, n, s, hf, tp, ra, o1, moving, ch, want, j_steady, frac,
-               floor)
-    for q in range(L.N_STATE):
-        state[r, q] = s[q]
-    heading[r] = hf
-
-
-@jit
-def _views(tables, channels, acc, up):
-    """The kernels' raw views: fuzzy tables (with the scratch ``up``), channel addresses and
-    which channels are recorded (the metrics accumulator last)."""
-    lo, hi, var, bits, F = tables
-    z = (lo.ctypes.data, hi.ctypes.data, var.ctypes.data, bits.ctypes.data, F.ctypes.data,
-         up.ctypes.data, lo.shape[0], bits.shape[0], F.shape[1])
-    c = channels
-    ch = (c[0].ctypes.data, c[1].ctypes.data, c[2].ctypes.data, c[3].ctypes.data,
-          c[4].ctypes.data, c[5].ctypes.data, c[6].ctypes.data, c[7].ctypes.data,
-          c[8].ctypes.data, acc.ctypes.data)
-    want = (c[0].shape[0] > 0, c[1].shape[0] > 0, c[2].shape[0] > 0, c[3].shape[0] > 0,
-            c[4].shape[0] > 0, c[5].shape[0] > 0, c[6].shape[0] > 0, c[7].shape[0] > 0,
-            c[8].shape[0] > 0, acc.shape[0] > 0)
-    return z, ch, want
-
-
-@jit
-def _params(floats):
-    """(plant row, model row, PID row) of the run's floats."""
-    o = L.FL_PID
-    return (_tuple8(floats, L.FL_PLANT), _tuple8(floats, L.FL_MODEL),
-            (floats[o], floats[o + 1], floats[o + 2], floats[o + 3], floats[o + 4],
-             floats[o + 5]))
+        elif n_steps % every == 0:
+            _, o1 = stage(s, ra, True, kind, g, z, pl, md, pd, limit, clip, dyn, False, None,
+                          n_steps * dt)
+            sample(n_steps // every, r, n, s, hf, tp, ra, o1, moving, recording)
+    _keep(state, heading, r, s, hf)
 
 
 @jit
@@ -309,21 +244,14 @@ def kernel(ints, floats, state, heading, rows, gains, tables, channels, acc, sta
     on disjoint ranges may run in parallel threads (nogil) with bit-identical results.
     """
     up = np.empty(8)
-    z, ch, want = _views(tables, channels, acc, up)
-    pl, md, pd = _params(floats)
+    c = _config(ints, floats, tables, channels, acc, up)
     for r in range(ints[L.I_R0], ints[L.I_R1]):
-        robot(r, ints[L.I_STEP0], ints[L.I_STEP1], ints[L.I_N_STEPS], floats[L.FL_DT],
-              ints[L.I_EVERY], state, heading, rows, ints[L.I_LAW], gains, z, pl, md, pd,
-              floats[L.FL_LIMIT], ints[L.I_CLIP] != 0, ints[L.I_DYN] != 0, ch, want,
-              ints[L.I_J_STEADY], floats[L.FL_FRAC], floats[L.FL_FLOOR], status,
-              floats[L.FL_WHEEL_BOUND], floats[L.FL_ERROR_BOUND2])
+        robot(r, state, heading, rows, gains, status, c)
     up[0] = 0.0  # the fuzzy laws' scratch, used through its address: alive until here
 
 
 @jit
-def robot_sampled(r, i0, i1, n_steps, dt, every, state, heading, rows, kind, gains, z, pl, md,
-                  pd, limit, clip, dyn, ch, want, j_steady, frac, floor, status, wheel_bound,
-                  error_bound2, per, sampling, key, std):
+def robot_sampled(r, state, heading, rows, gains, status, c, per, sampling, key, std):
     """Robot r from step i0 to i1 under sampled-data control (simulate's ``control_period``):
     the controller every ``per`` steps (``i0`` is a multiple of ``per``), its outputs held
     (zero-order hold) while RK4 integrates the plant. ``sampling`` = (Ts, T_e + Ts, T_r + Ts)
@@ -331,14 +259,13 @@ def robot_sampled(r, i0, i1, n_steps, dt, every, state, heading, rows, kind, gai
     Mirrors ``simulate._integrate_sampled`` step for step, envelope checks included."""
     if status[r, L.ST_CODE] != L.S_OK:
         return
+    i0, i1, n_steps, dt, every, kind, z, pl, md, pd, limit, clip, dyn, recording, wheel_bound, \
+        error_bound2 = c
     n = state.shape[0]
-    want_eth = want[L.CH_ERR]
-    row, cph, sph, mode, moving, od, d, g, s = _setup(r, rows, gains, state)
-    hf = heading[r]
+    want_eth = recording[1][L.CH_ERR]
+    (row, cph, sph, mode, moving, od, d, g, s, hf, tp, countdown,
+     j) = _setup(r, rows, gains, state, heading, i0, dt, every)
     period, te_ts, tr_ts = sampling
-    tp = reference_part(row, cph, sph, i0 * dt, mode, False)
-    countdown = (every - i0 % every) % every
-    j = (i0 + every - 1) // every
     held = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for i in range(i0, i1):
         rec = countdown == 0
@@ -364,8 +291,7 @@ def robot_sampled(r, i0, i1, n_steps, dt, every, state, heading, rows, kind, gai
                 break
             s = s_next
         if rec:
-            sample(j, r, n, s, hf, tp, ra, _observed(s, ra, want_eth, held, dyn), moving, ch,
-                   want, j_steady, frac, floor)
+            sample(j, r, n, s, hf, tp, ra, _observed(s, ra, want_eth, held, dyn), moving, recording)
             j += 1
         s = held_step(s, held, dt, pl, dyn)
         hf, tp = hf1, tb
@@ -377,18 +303,16 @@ def robot_sampled(r, i0, i1, n_steps, dt, every, state, heading, rows, kind, gai
         code, comp = out_of_envelope(s, 0.0, 0.0, dyn, wheel_bound, error_bound2)
         if code != L.S_OK:
             _stop(status, r, code, n_steps, comp)
-    if status[r, L.ST_CODE] == L.S_OK and i1 == n_steps:
-        ra = heading_part(tp, hf, moving, od, d, False)
-        if n_steps % per == 0:
-            nz = wheel_noise(key, r, n_steps // per, std) if std > 0.0 else (0.0, 0.0)
-            _, held = sample_control(s, ra, kind != 0, kind, g, z, md, pd, limit, clip, dyn,
-                                     nz, period, te_ts, tr_ts, n_steps * dt)
-        if n_steps % every == 0:
-            sample(n_steps // every, r, n, s, hf, tp, ra, _observed(s, ra, True, held, dyn),
-                   moving, ch, want, j_steady, frac, floor)
-    for q in range(L.N_STATE):
-        state[r, q] = s[q]
-    heading[r] = hf
+        else:
+            ra = heading_part(tp, hf, moving, od, d, False)
+            if n_steps % per == 0:
+                nz = wheel_noise(key, r, n_steps // per, std) if std > 0.0 else (0.0, 0.0)
+                _, held = sample_control(s, ra, kind != 0, kind, g, z, md, pd, limit, clip,
+                                         dyn, nz, period, te_ts, tr_ts, n_steps * dt)
+            if n_steps % every == 0:
+                sample(n_steps // every, r, n, s, hf, tp, ra, _observed(s, ra, True, held, dyn),
+                       moving, recording)
+    _keep(state, heading, r, s, hf)
 
 
 @jit
@@ -410,23 +334,13 @@ def kernel_sampled(ints, floats, state, heading, rows, gains, tables, channels, 
     use only. Each robot's draws depend on (key, robot, draw index) alone, so results are
     bit-identical whatever the threads and robot blocks."""
     up = np.empty(8)
-    z, ch, want = _views(tables, channels, acc, up)
-    pl, md, pd = _params(floats)
+    c = _config(ints, floats, tables, channels, acc, up)
     per, key = ints[L.I_PER_SAMPLE], ints[L.I_NOISE_KEY]
     sampling = (floats[L.FL_PERIOD], floats[L.FL_TE_TS], floats[L.FL_TR_TS])
     for r in range(ints[L.I_R0], ints[L.I_R1]):
         if per == 0:
-            robot(r, ints[L.I_STEP0], ints[L.I_STEP1], ints[L.I_N_STEPS], floats[L.FL_DT],
-                  ints[L.I_EVERY], state, heading, rows, ints[L.I_LAW], gains, z, pl, md, pd,
-                  floats[L.FL_LIMIT], ints[L.I_CLIP] != 0, ints[L.I_DYN] != 0, ch, want,
-                  ints[L.I_J_STEADY], floats[L.FL_FRAC], floats[L.FL_FLOOR], status,
-                  floats[L.FL_WHEEL_BOUND], floats[L.FL_ERROR_BOUND2], (key, noise_std[r]))
+            robot(r, state, heading, rows, gains, status, c, (key, noise_std[r]))
         else:
-            robot_sampled(r, ints[L.I_STEP0], ints[L.I_STEP1], ints[L.I_N_STEPS],
-                          floats[L.FL_DT], ints[L.I_EVERY], state, heading, rows,
-                          ints[L.I_LAW], gains, z, pl, md, pd, floats[L.FL_LIMIT],
-                          ints[L.I_CLIP] != 0, ints[L.I_DYN] != 0, ch, want,
-                          ints[L.I_J_STEADY], floats[L.FL_FRAC], floats[L.FL_FLOOR], status,
-                          floats[L.FL_WHEEL_BOUND], floats[L.FL_ERROR_BOUND2], per, sampling,
-                          key, noise_std[r])
+            robot_sampled(r, state, heading, rows, gains, status, c, per, sampling, key,
+                          noise_std[r])
     up[0] = 0.0

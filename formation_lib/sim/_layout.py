@@ -1,4 +1,5 @@
-"""Every index layout the compiled kernels share, by name (private; plain Python, no numba).
+"""Every index layout the compiled kernels share, by name, and the list of the modules they are
+compiled from (private; plain Python, no numba).
 
 numba reads module-level integers as compile-time constants, so naming a column here costs
 nothing in the compiled code. The reference row (:data:`formation_lib._compiled.ROW` columns)
@@ -21,6 +22,14 @@ from formation_lib._compiled import (  # noqa: F401  (re-exported)
     R_T_START,
     ROW,
 )
+
+EQUATION_MODULES = ("_eq_memory", "_eq_trig", "_eq_reference", "_eq_laws", "_equations",
+                    "_eq_sampled", "_eq_samples")
+"""The modules of :mod:`formation_lib.sim` that hold the loop's equations, which every kernel
+compiles in (:mod:`formation_lib.sim._equations` says which is which), in import order: each
+imports only those before it. ``engine.shared_source_digest`` hashes them (with this module),
+``_custom`` copies the functions a user law or curve replaces module by module;
+``tests/test_kernel_sources.py`` checks that every module the kernels import is hashed."""
 
 # curve kinds and follower readings as the kernels compare them (row values are floats)
 K_CIRCLE, K_LINE, K_LEMNISCATE = (CURVE_KIND[k] for k in ("circle", "line", "lemniscate"))

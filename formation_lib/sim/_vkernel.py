@@ -70,22 +70,19 @@ from numba import njit
 
 from formation_lib.sim import _layout as L
 from formation_lib.sim import _vbuild
-from formation_lib.sim._equations import (
-    SINCOS_LIMIT,
+from formation_lib.sim._eq_memory import load, store
+from formation_lib.sim._eq_reference import (
     changing_slot,
     circle,
     lemniscate,
     line,
-    load,
     rigid_part,
-    rk4_step,
-    sample_terms,
     sbc_part,
-    sincos,
-    store,
     tangent_part,
-    wrap,
 )
+from formation_lib.sim._eq_samples import channel_views, fail_code, params, record, sample_terms
+from formation_lib.sim._eq_trig import SINCOS_LIMIT, sincos, wrap
+from formation_lib.sim._equations import rk4_step
 
 __all__ = ["LANES", "SINCOS_LIMIT", "sincos", "run", "unsupported", "vector_info"]
 
@@ -353,10 +350,7 @@ def metrics_block(a, j, steady, frac, floor):
     """Update the accumulators with sample j (the stage-1 outputs of the last step)."""
     fj = float(j)
     for r in range(LANES):
-        o = (ld(a, OUT, r), ld(a, OUT + 1, r), ld(a, OUT + 2, r), ld(a, OUT + 3, r),
-             ld(a, OUT + 4, r), ld(a, OUT + 5, r), ld(a, OUT + 6, r), ld(a, OUT + 7, r),
-             ld(a, OUT + 8, r), ld(a, OUT + 9, r), ld(a, OUT + 10, r), ld(a, OUT + 11, r),
-             ld(a, OUT + 12, r))
+        o = ld8(a, OUT, r) + ld8(a, OUT + 8, r)
         pos2, kv, kw, eta = sample_terms(o)
         ce, se = o[L.O_CE], o[L.O_SE]
         pos = math.sqrt(pos2)
@@ -386,37 +380,18 @@ def metrics_block(a, j, steady, frac, floor):
 
 
 @jit
-def _pair(chan, j, q, a, row, r):
-    if chan.shape[0]:
-        chan[j, q, 0] = ld(a, row, r)
-        chan[j, q, 1] = ld(a, row + 1, r)
-
-
-@jit
-def record_block(a, j, r0, nb, gid, moving, ch):
-    """Store sample j of the block's nb real lanes in the requested channels."""
+def record_block(a, j, r0, nb, n, gid, moving, ch, want):
+    """Store sample j of the block's nb real lanes in the requested channels (the scalar
+    kernel's ``record``; the angles by ``atan2``, on recorded steps only)."""
     for r in range(nb):
-        q = gid[r0 + r]
-        if ch[L.CH_POSE].shape[0]:
-            for k in range(3):
-                ch[L.CH_POSE][j, q, k] = ld(a, OUT_POSE + k, r)
-        if ch[L.CH_RPOSE].shape[0]:
-            ch[L.CH_RPOSE][j, q, 0] = ld(a, OUT_RX, r)
-            ch[L.CH_RPOSE][j, q, 1] = ld(a, OUT_RY, r)
-            ch[L.CH_RPOSE][j, q, 2] = (wrap(ld(a, OUT_HF, r)) if moving
-                                       else math.atan2(ld(a, OUT_QS, r), ld(a, OUT_QC, r)))
-        if ch[L.CH_ERR].shape[0]:
-            ch[L.CH_ERR][j, q, 0] = ld(a, OUT + L.O_EX, r)
-            ch[L.CH_ERR][j, q, 1] = ld(a, OUT + L.O_EY, r)
-            ch[L.CH_ERR][j, q, 2] = math.atan2(ld(a, OUT + L.O_SE, r), ld(a, OUT + L.O_CE, r))
-        if ch[L.CH_SAT].shape[0]:
-            ch[L.CH_SAT][j, q] = ld(a, OUT + L.O_SAT, r) != 0.0
-        # the two-wide channels: (first, second) output of each
-        _pair(ch[L.CH_RVEL], j, q, a, OUT + L.O_VR, r)
-        _pair(ch[L.CH_CMD], j, q, a, OUT + L.O_VD, r)
-        _pair(ch[L.CH_UR], j, q, a, OUT + L.O_UR, r)
-        _pair(ch[L.CH_ETA], j, q, a, OUT + L.O_ER, r)
-        _pair(ch[L.CH_TAU], j, q, a, OUT + L.O_TR, r)
+        o = ld8(a, OUT, r) + ld8(a, OUT + 8, r)
+        eth = math.atan2(o[L.O_SE], o[L.O_CE]) if want[L.CH_ERR] else 0.0
+        th_r = (wrap(ld(a, OUT_HF, r)) if moving
+                else math.atan2(ld(a, OUT_QS, r), ld(a, OUT_QC, r)))
+        record(j, gid[r0 + r], n, (ld(a, OUT_POSE, r), ld(a, OUT_POSE + 1, r),
+                                   ld(a, OUT_POSE + 2, r)),
+               th_r, (ld(a, OUT_RX, r), ld(a, OUT_RY, r)), o[:L.O_ETH] + (eth,) + o[L.O_CE:],
+               ch, want)
 
 
 # --- the kernel ------------------------------------------------------------------------------
@@ -438,10 +413,7 @@ def _check(a, r0, nb, i, status):
         elif max(abs(ld(a, S + L.TH, r)), abs(ld(a, HF, r))) > SINCOS_LIMIT:
             code = L.S_SINCOS
         else:
-            for q in range(L.N_STATE):
-                if not math.isfinite(ld(a, S + q, r)):
-                    comp = q
-                    break
+            comp = fail_code(ld11(a, S, r))
         status[r0 + r, L.ST_CODE], status[r0 + r, L.ST_STEP] = code, step
         status[r0 + r, L.ST_COMPONENT] = comp
     return alive
@@ -492,14 +464,7 @@ def kernel(ints, floats, state, heading, rows, gains, rules, premises, acc, gid,
         store(a, w + 4 * N_PREMISES + q, rules[q // 9, q % 9])
     z = (a, w, w + N_PREMISES, w + 2 * N_PREMISES, w + 3 * N_PREMISES, w + 4 * N_PREMISES,
          depth)
-    pl = (floats[L.FL_PLANT], floats[L.FL_PLANT + 1], floats[L.FL_PLANT + 2],
-          floats[L.FL_PLANT + 3], floats[L.FL_PLANT + 4], floats[L.FL_PLANT + 5],
-          floats[L.FL_PLANT + 6], floats[L.FL_PLANT + 7])
-    md = (floats[L.FL_MODEL], floats[L.FL_MODEL + 1], floats[L.FL_MODEL + 2],
-          floats[L.FL_MODEL + 3], floats[L.FL_MODEL + 4], floats[L.FL_MODEL + 5],
-          floats[L.FL_MODEL + 6], floats[L.FL_MODEL + 7])
-    o = L.FL_PID
-    pd = (floats[o], floats[o + 1], floats[o + 2], floats[o + 3], floats[o + 4], floats[o + 5])
+    pl, md, pd = params(floats)
     dt, limit = floats[L.FL_DT], floats[L.FL_LIMIT]
     frac, floor = floats[L.FL_FRAC], floats[L.FL_FLOOR]
     i0, i1, n_steps, every = ints[L.I_STEP0], ints[L.I_STEP1], ints[L.I_N_STEPS], \
@@ -509,10 +474,11 @@ def kernel(ints, floats, state, heading, rows, gains, rules, premises, acc, gid,
     changing, moving = ints[L.I_CHANGING] != 0, ints[L.I_MOVING] != 0
     law = ints[L.I_LAW]
     final = ints[L.I_STEP1] == n_steps and n_steps % every == 0  # the final sample is ours
-    metrics = acc.shape[0] > 0
-    c = channels
-    recording = (c[0].shape[0] + c[1].shape[0] + c[2].shape[0] + c[3].shape[0] + c[4].shape[0]
-                 + c[5].shape[0] + c[6].shape[0] + c[7].shape[0] + c[8].shape[0]) > 0
+    ch, want = channel_views(channels, acc)
+    metrics, n = want[L.N_CHANNELS], state.shape[0]
+    recording = False
+    for q in range(L.N_CHANNELS):
+        recording = recording or want[q]
     for b0 in range(ints[L.I_R0], ints[L.I_R1], LANES):
         nb = min(LANES, ints[L.I_R1] - b0)
         _load_block(a, b0, nb, state, heading, rows, gains, acc, metrics)
@@ -547,7 +513,7 @@ def kernel(ints, floats, state, heading, rows, gains, rules, premises, acc, gid,
                 if metrics:
                     metrics_block(a, j, j >= j_steady, frac, floor)
                 if recording:
-                    record_block(a, j, b0, nb, gid, moving, channels)
+                    record_block(a, j, b0, nb, n, gid, moving, ch, want)
                 j += 1
             # every lane stopped: on to the final sample, as the scalar kernel
             i = i + 1 if last or _check(a, b0, nb, i, status) else i1

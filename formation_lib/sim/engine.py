@@ -285,7 +285,8 @@ def cache_dir() -> str:
 
 
 def shared_source_digest() -> str:
-    """A digest of the modules every kernel compiles in (equations and layouts).
+    """A digest of the modules every kernel compiles in (equations, ``L.EQUATION_MODULES``, and
+    layouts).
 
     numba keys a cached function by its own file only: a kernel cached before an edit of
     :mod:`formation_lib.sim._equations` would load with the old equations inlined. The kernels
@@ -300,8 +301,9 @@ def shared_source_digest() -> str:
     h = hashlib.sha256()
     # sim/noise.py: the noise stream's constants, which _equations compiles in; _vbuild.py:
     # the LLVM options (inlining, vector width) the code was compiled with
-    for path in (os.path.join(here, "_equations.py"), _layout.__file__, _compiled.__file__,
-                 os.path.join(here, "noise.py"), os.path.join(here, "_vbuild.py")):
+    for path in ([os.path.join(here, f"{name}.py") for name in L.EQUATION_MODULES]
+                 + [_layout.__file__, _compiled.__file__, os.path.join(here, "noise.py"),
+                    os.path.join(here, "_vbuild.py")]):
         with open(path, "rb") as fh:
             h.update(fh.read())
     return f"eq-{h.hexdigest()[:16]}"
