@@ -142,13 +142,20 @@ def test_single_robot_and_record_subset_match_numpy(vector):
     np.testing.assert_allclose(b.torque, a.torque, rtol=0, atol=100 * ATOL)
 
 
-def test_mixed_batch_and_metrics_match(rng, vector):
+def test_mixed_batch_and_metrics_match(rng, monkeypatch):
+    # every group of the kernel (curves, readings, a changing formation) in metrics mode:
+    # against the offline definition on the vectorised kernel's own trace (the accumulators),
+    # and against the scalar kernel's metrics mode (an independent implementation of them,
+    # held to numpy's by test_engine.test_metrics_mode_equals_tracking_metrics; the numpy run
+    # of this 18-robot batch cost ~10 s and checked nothing that chain does not)
     ref = _mixed_batch(12)
     e0 = rng.uniform(-0.5, 0.5, (ref.n_robots, 3))
     kw = dict(t_final=4.0, initial_error=e0, record_every=2)
+    monkeypatch.setattr(engine, "KERNEL", "scalar")
+    slow = simulate(ref, engine="numba", record="metrics", **kw)
+    monkeypatch.setattr(engine, "KERNEL", "vector")
     full = simulate(ref, engine="numba", **kw)
     fast = simulate(ref, engine="numba", record="metrics", **kw)
-    slow = simulate(ref, engine="numpy", record="metrics", **kw)
     expected = tracking_metrics(full).table()
     got, ref_table = fast.table(), slow.table()
     assert 0.0 < got["robot0"]["settling_time_s"] < 4.0
@@ -157,7 +164,8 @@ def test_mixed_batch_and_metrics_match(rng, vector):
             # the same samples: sqrt(x^2 + y^2) for hypot and a pseudo-angle for |atan2|
             # choose the same maxima; the values differ by the 1-ulp hypot/sqrt difference
             assert got[name][key] == pytest.approx(value, rel=1e-12, abs=1e-15), (name, key)
-            # against numpy: the trajectories' round-off, as test_engine
+            # against the scalar kernel: the trajectories' round-off (libm against the
+            # polynomial sincos, amplified by the loop), as test_engine's numpy comparison
             assert ref_table[name][key] == pytest.approx(value, rel=1e-6, abs=1e-8), (name, key)
     np.testing.assert_allclose(fast.final_pose, slow.final_pose, atol=ATOL_CHANGE)
 

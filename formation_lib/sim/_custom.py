@@ -526,7 +526,7 @@ def _build(law, curve, vector: bool, root: str, load):
             vsubs["lemniscate"] = glue["lemniscate"]
         vsubs["fuzzy_step_block"] = _no_fuzzy()
         holder: dict = {}
-        vsubs["compiled"] = lambda: holder["kernel"]
+        vsubs["compiled"] = lambda fuzzy=False: holder["kernel"]  # a user law: kind 0
         top_file = None if folder is None else os.path.join(folder, "vector_kernel.py")
         copies = _relink(mod, vsubs, label, top=("kernel",), top_file=top_file)
         _announce(copies["kernel"], law, curve, True, folder is not None)

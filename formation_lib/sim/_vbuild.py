@@ -13,16 +13,19 @@ _LOCK = threading.RLock()
 _COMPILED: dict = {}
 
 
-def _options() -> dict[str, tuple[str, str]]:
-    """The LLVM options of the vectorised kernel's compile: name -> (value, value restored).
+def _options(fuzzy: bool = False) -> dict[str, tuple[str, str]]:
+    """The LLVM options of a vectorised kernel's compile, Kanayama's specialisation or the fuzzy
+    laws' (``fuzzy``): name -> (value, value restored).
 
-    * ``-inline-threshold=100000``: the lane loop must be one straight body to be vectorised, so
+    * ``-inline-threshold``: the lane loop must be one straight body to be vectorised, so
       everything it calls (``_equations.rk4_step``, four ``stage`` calls, a fuzzy law's rule
-      walk) must be inlined; LLVM's -O3 inliner refuses functions that large (at 5,000 the
-      fuzzy laws' ``rk4_step`` stayed a call). (numba's own ``inline="always"`` does it at its
-      IR level, but made the compile 5x slower: 90 s of type inference.) Restored to 250, the
-      threshold of LLVM's -O3 pipeline, which is numba's default (once given, LLVM uses this
-      value at every level).
+      walk) must be inlined. Kanayama's: KANAYAMA_INLINE; the fuzzy laws': 100,000, as LLVM's
+      -O3 inliner refuses functions that large (at 5,000 the fuzzy laws' ``rk4_step`` stayed a
+      call). (numba's own ``inline="always"`` does it at its IR level, but made the compile 5x
+      slower: 90 s of type inference.) The fuzzy laws' threshold made Kanayama 3-5 % slower
+      than at 5,000 and its compile longer, hence a specialisation per law. Restored to 250,
+      the threshold of LLVM's -O3 pipeline, which is numba's default (once given, LLVM uses
+      this value at every level).
     * ``-force-vector-width``: 8 doubles per operation with AVX-512 (one zmm register), 4
       without (one ymm with AVX2: measured on an AVX2 Zen 3, 8 as two ymm spilled more and ran
       PDC 7 % slower, Kanayama the same). Restored to 0 (LLVM's default: the cost model
@@ -35,9 +38,13 @@ def _options() -> dict[str, tuple[str, str]]:
     import llvmlite.binding as llvm
 
     wide = bool(llvm.get_host_cpu_features().get("avx512f", False))
-    return {"inline-threshold": ("100000", "250"),
+    return {"inline-threshold": ("100000" if fuzzy else KANAYAMA_INLINE, "250"),
             "force-vector-width": ("8" if wide else "4", "0"),
             "memory-check-merge-threshold": ("100000", "100")}
+
+
+KANAYAMA_INLINE = "5000"
+"""The inlining threshold of the Kanayama (and user-law-free) specialisation (:func:`_options`)."""
 
 
 SCALAR_OPTIONS = {"inline-threshold": ("5000", "250")}
@@ -98,8 +105,9 @@ class _QuietRemarks:
         return False
 
 
-def compiled(mod):
-    """The vectorised kernel, compiled (or loaded from numba's disk cache) once per process.
+def compiled(mod, fuzzy: bool = False):
+    """The vectorised kernel's specialisation for Kanayama (and user laws) or, ``fuzzy``, for
+    the fuzzy laws, compiled (or loaded from numba's disk cache) once per process.
 
     The LLVM options of :func:`_options` are set for the duration of this compile only, then
     restored (a lock keeps other threads of this module out; another thread compiling an
@@ -110,22 +118,25 @@ def compiled(mod):
     the disk cache compiles nothing, so the options do not matter there (numba's cache is
     keyed by the CPU and its features, so a cache made on another CPU is not loaded).
     """
-    if _COMPILED:
-        return _COMPILED["kernel"]
+    key = "fuzzy" if fuzzy else "kanayama"
+    if key in _COMPILED:
+        return _COMPILED[key]
     from numba import types as t
 
     with _LOCK:
-        if not _COMPILED:
-            with llvm_options(_options()), _QuietRemarks():
-                mod.kernel.compile(mod.signature())
-                mod.sincos_array.compile((t.float64[::1], t.float64[::1], t.float64[::1]))
+        if key not in _COMPILED:
+            mod.kernel.disable_compile(False)  # the other specialisation may be compiled
+            with llvm_options(_options(fuzzy)), _QuietRemarks():
+                mod.kernel.compile(mod.signature(fuzzy))
+                if "sincos" not in _COMPILED:
+                    mod.sincos_array.compile((t.float64[::1],) * 3)
             mod.kernel.disable_compile()
             mod.sincos_array.disable_compile()
-            _COMPILED["kernel"] = mod.kernel
+            _COMPILED[key] = _COMPILED["sincos"] = mod.kernel
             counts = _packed_counts(mod)
             if counts is not None:  # compiled here, not loaded: keep the counts by the cache
                 _write_counts(mod, counts)
-    return _COMPILED["kernel"]
+    return _COMPILED[key]
 
 
 def _packed_counts(mod) -> dict | None:

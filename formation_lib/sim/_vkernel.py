@@ -444,14 +444,17 @@ def _load_block(a, b0, nb, state, heading, rows, gains, acc, metrics):
 
 @jit
 def kernel(ints, floats, state, heading, rows, gains, rules, premises, acc, gid, channels,
-           status):
+           status, fuzzy=None):
     """Advance robots ``ints[I_R0]..ints[I_R1]-1`` (one group: same curve kind, reading and
     change, ``ints[I_CURVE..I_MOVING]``) from step ``ints[I_STEP0]`` to ``ints[I_STEP1]``,
     LANES at a time; see run(). ``state``/``heading``/``rows``/``gains``/``acc``/``status``
-    are in group order, the recorded channels in the caller's (``gid``)."""
+    are in group order, the recorded channels in the caller's (``gid``). ``fuzzy``: None for
+    Kanayama (or a user law), True for a fuzzy law; numba removes the other law's path at
+    compile time, so each is its own specialisation, compiled with its own LLVM options
+    (``_vbuild._options``)."""
     buf = np.zeros(N_ROWS * LANES)
     a = buf.ctypes.data
-    # the fuzzy law's tables (fuzzy_tables; _equations.fuzzy_tree) in the block's buffer: lo,
+    # the fuzzy law's tables (fuzzy_tables; _eq_laws.fuzzy_tree) in the block's buffer: lo,
     # hi, varies, the premise of each column, F; and the walk's depth, which fuzzy_tables
     # chose: F has a row per path, 2^depth
     depth = 0
@@ -503,7 +506,7 @@ def kernel(ints, floats, state, heading, rows, gains, rules, premises, acc, gid,
                 _copy_rows(a, KEEP, S, L.N_STATE + 1)
             part_block(a, MID, i * dt + 0.5 * dt, kind, mode, changing)
             part_block(a, NXT, (i + 1) * dt, kind, mode, changing)
-            if law == 0:
+            if fuzzy is None:
                 step_block(a, dt, moving, 0, pl, md, pd, limit, dyn, z, i * dt)
             else:
                 fuzzy_step_block(a, dt, moving, law, pl, md, pd, limit, dyn, z, i * dt)
@@ -529,19 +532,21 @@ def kernel(ints, floats, state, heading, rows, gains, rules, premises, acc, gid,
 # --- compiling (with the vectoriser's LLVM options, formation_lib.sim._vbuild) -----------------
 
 
-def signature():
+def signature(fuzzy: bool = False):
+    """The kernel's argument types: Kanayama's specialisation, or the fuzzy laws'."""
     from numba import types as t
 
     f2, f1, i1 = t.float64[:, ::1], t.float64[::1], t.int64[::1]
     f3 = t.float64[:, :, ::1]
     channels = t.Tuple((f3,) * 8 + (t.boolean[:, ::1],))
-    return (i1, f1, f2, f1, f2, f2, f2, f2, f2, i1, channels, t.int64[:, ::1])
+    return (i1, f1, f2, f1, f2, f2, f2, f2, f2, i1, channels, t.int64[:, ::1],
+            t.boolean if fuzzy else t.none)
 
 
-def compiled():
-    """The kernel, compiled (or loaded from numba's disk cache) once per process
-    (:func:`formation_lib.sim._vbuild.compiled`)."""
-    return _vbuild.compiled(sys.modules[__name__])
+def compiled(fuzzy: bool = False):
+    """The kernel, its specialisation for Kanayama or the fuzzy laws compiled (or loaded from
+    numba's disk cache) once per process (:func:`formation_lib.sim._vbuild.compiled`)."""
+    return _vbuild.compiled(sys.modules[__name__], fuzzy)
 
 
 def vector_info() -> dict:
@@ -582,7 +587,7 @@ def unsupported(p, n_steps: int, dt: float) -> str | None:
 
 
 def fuzzy_tables(p) -> tuple[np.ndarray, np.ndarray]:
-    """A fuzzy law's tables as :func:`formation_lib.sim._equations.fuzzy_tree` walks them:
+    """A fuzzy law's tables as :func:`formation_lib.sim._eq_laws.fuzzy_tree` walks them:
     the premise boxes (rows lo, hi, varies, and the law's premise index), the varying
     premises first in their order, padded to :data:`N_PREMISES`; and F with a row of 9 (its
     outputs' gains, zero-padded) per path of the walk, rule m's at the path of its bits
@@ -648,7 +653,8 @@ def _run(p, state0, n_steps, dt, record_every, channels, metrics, progress, t_fi
 
     from formation_lib.sim import engine
 
-    k = compiled()
+    k = compiled(p.kind != 0)
+    fuzzy = None if p.kind == 0 else True
     # the kernel is compiled for exactly these types (compiled() disables others)
     n_steps, dt, record_every = int(n_steps), float(dt), int(record_every)
     n = p.rows.shape[0]
@@ -710,7 +716,7 @@ def _run(p, state0, n_steps, dt, record_every, channels, metrics, progress, t_fi
                 ints[L.I_CHANGING] = rows[r0, L.R_DURATION] > 0.0 and mode_r0 != L.F_NONE
                 ints[L.I_MOVING] = mode_r0 == L.F_OFFSET or mode_r0 == L.F_DIRECT
                 k(ints, floats, state, heading, rows, gains, rules, premises, acc, gid, ch,
-                  status)
+                  status, fuzzy)
 
             if pool is None:
                 for block in blocks:
