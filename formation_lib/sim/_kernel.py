@@ -151,9 +151,9 @@ def _config(ints, floats, tables, channels, acc, up):
 
 
 @jit
-def _setup(r, rows, gains, state, heading, i0, dt, every):
+def _setup(r, rows, gains, state, heading, i0, every):
     """Robot r's reference row, constant bearing's cos/sin, reading, gains, state, heading,
-    reference part at step i0, steps until its next recorded step and that sample's index."""
+    steps until its next recorded step and that sample's index."""
     rw = rows[r]
     row = (rw[0], rw[1], rw[2], rw[3], rw[4], rw[5], rw[6], rw[7], rw[8], rw[9],
            rw[10], rw[11], rw[12], rw[13])
@@ -164,8 +164,7 @@ def _setup(r, rows, gains, state, heading, i0, dt, every):
     cph, sph = math.cos(row[L.R_PHI0]), math.sin(row[L.R_PHI0])
     return (row, cph, sph, mode, mode == L.F_OFFSET or mode == L.F_DIRECT,
             row[L.R_D] if mode == L.F_OFFSET else 0.0, row[L.R_D],
-            (gains[r, 0], gains[r, 1], gains[r, 2]), s, heading[r],
-            reference_part(row, cph, sph, i0 * dt, mode, False), (every - i0 % every) % every,
+            (gains[r, 0], gains[r, 1], gains[r, 2]), s, heading[r], (every - i0 % every) % every,
             (i0 + every - 1) // every)
 
 
@@ -191,8 +190,9 @@ def robot(r, state, heading, rows, gains, status, c, noise=None):
     n = state.shape[0]
     na = kind != 0  # the fuzzy laws need e_theta at every stage
     want_eth = recording[1][L.CH_ERR]  # recorded: needed at the recorded steps only
-    (row, cph, sph, mode, moving, od, d, g, s, hf, tp, countdown,
-     j) = _setup(r, rows, gains, state, heading, i0, dt, every)
+    (row, cph, sph, mode, moving, od, d, g, s, hf, countdown,
+     j) = _setup(r, rows, gains, state, heading, i0, every)
+    tp = reference_part(row, cph, sph, i0 * dt, mode, False)
     half = 0.5 * dt
     for i in range(i0, i1):
         rec = countdown == 0
@@ -263,8 +263,9 @@ def robot_sampled(r, state, heading, rows, gains, status, c, per, sampling, key,
         error_bound2 = c
     n = state.shape[0]
     want_eth = recording[1][L.CH_ERR]
-    (row, cph, sph, mode, moving, od, d, g, s, hf, tp, countdown,
-     j) = _setup(r, rows, gains, state, heading, i0, dt, every)
+    (row, cph, sph, mode, moving, od, d, g, s, hf, countdown,
+     j) = _setup(r, rows, gains, state, heading, i0, every)
+    tp = reference_part(row, cph, sph, i0 * dt, mode, False)
     period, te_ts, tr_ts = sampling
     held = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for i in range(i0, i1):

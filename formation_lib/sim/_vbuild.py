@@ -26,10 +26,12 @@ def _options(fuzzy: bool = False) -> dict[str, tuple[str, str]]:
       than at 5,000 and its compile longer, hence a specialisation per law. Restored to 250,
       the threshold of LLVM's -O3 pipeline, which is numba's default (once given, LLVM uses
       this value at every level).
-    * ``-force-vector-width``: 8 doubles per operation with AVX-512 (one zmm register), 4
-      without (one ymm with AVX2: measured on an AVX2 Zen 3, 8 as two ymm spilled more and ran
-      PDC 7 % slower, Kanayama the same). Restored to 0 (LLVM's default: the cost model
-      chooses).
+    * ``-force-vector-width``: 8 doubles per operation with AVX-512 (one zmm register); with
+      AVX2, 8 (two ymm) for Kanayama's specialisation and 4 (one ymm) for the fuzzy laws'.
+      Measured on an AVX2 Zen 3 (thread CPU time, same run, ``benchmarks/bench_versions.py``):
+      at 8 the fuzzy laws spilled more and PDC ran 7 % slower; a user law re-implementing
+      Kanayama ran 121 ns per robot-step at 8 against 145 at 4, Kanayama 82 against 84.
+      Restored to 0 (LLVM's default: the cost model chooses).
     * ``-memory-check-merge-threshold=100000``: the loop-access analysis gives up on a loop
       whose loads it cannot group in that many comparisons (LLVM's default 100), and then the
       loop is not vectorised; the paper-literal law's 32-rule walk (288 table loads per stage)
@@ -39,7 +41,7 @@ def _options(fuzzy: bool = False) -> dict[str, tuple[str, str]]:
 
     wide = bool(llvm.get_host_cpu_features().get("avx512f", False))
     return {"inline-threshold": ("100000" if fuzzy else KANAYAMA_INLINE, "250"),
-            "force-vector-width": ("8" if wide else "4", "0"),
+            "force-vector-width": ("8" if wide or not fuzzy else "4", "0"),
             "memory-check-merge-threshold": ("100000", "100")}
 
 
@@ -47,7 +49,7 @@ KANAYAMA_INLINE = "5000"
 """The inlining threshold of the Kanayama (and user-law-free) specialisation (:func:`_options`)."""
 
 
-SCALAR_OPTIONS = {"inline-threshold": ("5000", "250")}
+SCALAR_OPTIONS = {"inline-threshold": ("20000", "250")}
 """The scalar kernel's LLVM options (``engine.run`` compiles it under them): the same inlining
 threshold as the vectorised kernel's, so that the per-stage functions of
 :mod:`formation_lib.sim._equations` are inlined into the robot loop, their ``poly`` flag folded
