@@ -50,12 +50,15 @@ KANAYAMA_INLINE = "5000"
 
 
 SCALAR_OPTIONS = {"inline-threshold": ("20000", "250")}
-"""The scalar kernel's LLVM options (``engine.run`` compiles it under them): the same inlining
-threshold as the vectorised kernel's, so that the per-stage functions of
-:mod:`formation_lib.sim._equations` are inlined into the robot loop, their ``poly`` flag folded
-and their tuples kept in registers. At LLVM's default (250) ``stage``, ``rk4_step`` and the
-fuzzy law stay calls, and the refactored kernel ran 1.3-2.6x slower than the hand-inlined one
-of commit a7ba215 (same run, same plans); with it, within a few per cent."""
+"""The scalar kernel's LLVM options (``engine.run`` compiles it under them): an inlining
+threshold high enough that the per-stage functions of :mod:`formation_lib.sim._equations` are
+inlined into the robot loop, their ``poly`` flag folded and their tuples kept in registers. At
+LLVM's default (250) ``stage``, ``rk4_step`` and the fuzzy law stay calls, and the refactored
+kernel ran 1.3-2.6x slower than the hand-inlined one of commit a7ba215 (same run, same plans).
+At 5,000, once the equations were split by concept, the paper-literal rule loop ran 6 % slower
+than before the split (LLVM's inlining order); at 20,000, measured against 5,000 before the
+split (thread CPU time, same run, 1,000 robots): Kanayama 231 against 302 ns per robot-step,
+PDC 554 against 641, paper-literal 1,231 against 1,267; the same cold compile time."""
 
 
 @contextlib.contextmanager
