@@ -7,7 +7,7 @@ touches its own module (``closed_form``), :data:`CURVE_KIND`, the equations
 (:mod:`formation_lib.sim._equations`: its function and its branch in ``curve``) and the
 vectorised kernel (its lane loop in ``_vkernel.part_block``, its angle range in
 ``_vkernel.angle_bound``); a built-in law its module, :data:`CONTROLLER_KIND` and
-``_equations.law``; never the dispatcher. A user's own law or curve
+``_eq_laws.law``; never the dispatcher. A user's own law or curve
 (:func:`formation_lib.custom_law`, :func:`formation_lib.custom_curve`) touches nothing here:
 :mod:`formation_lib.sim._custom` compiles a copy of the kernels with it inlined. This module
 holds the numbers both sides must agree on (the row's columns ``R_*`` by name); it is the

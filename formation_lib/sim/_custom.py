@@ -2,7 +2,7 @@
 
 :func:`formation_lib.custom_law` and :func:`formation_lib.custom_curve` hand the engine plain
 Python functions. This module compiles them with numba and builds a *copy* of each kernel in
-which the law dispatch (``_equations.law``) or the curve (``_equations.curve`` in the scalar
+which the law dispatch (``_eq_laws.law``) or the curve (``_eq_reference.curve`` in the scalar
 kernel, the non-circle, non-line branch of ``_vkernel.part_block`` in the vectorised one) is
 replaced by a call of the user function, so that LLVM inlines it exactly as it inlines the
 built-in laws: no call through a pointer, and in the vectorised kernel the user function is
@@ -39,10 +39,10 @@ Trigonometry in a user function
 The scalar kernel runs the user function as written (libm's ``math.sin``/``math.cos``, as the
 built-in laws on that kernel). In the vectorised kernel a libm call would keep LLVM from
 widening the lane loop, so ``math.sin`` and ``math.cos`` (also imported by name, ``from math
-import sin``) are mapped onto the kernel's own polynomial, :func:`~formation_lib.sim._equations.
+import sin``) are mapped onto the kernel's own polynomial, :func:`~formation_lib.sim._eq_trig.
 sincos` (fdlibm's, within 1 ulp, plain IEEE additions and multiplications without FMA
 contraction: the same bits on every x86-64 machine), and ``math.atan2`` onto
-``_equations.atan2_poly`` (within 2 ulps). numba's SVML path (Intel's short-vector library)
+``_eq_trig.atan2_poly`` (within 2 ulps). numba's SVML path (Intel's short-vector library)
 was rejected: its results depend on the CPU and the library's version, and this project's
 outputs must not. Beyond |x| = ``SINCOS_LIMIT`` (1e6 rad) the mapped sine and cosine return
 NaN, so the run stops as non-finite instead of returning a wrong trajectory. ``numpy.sin`` and

@@ -46,7 +46,7 @@ N_STATE = 11
  O_SAT) = range(16)
 N_OUT = 16
 
-# --- the reference part (_equations.reference_part) at one time: x, y, two direction numbers,
+# --- the reference part (_eq_reference.reference_part) at one time: x, y, two direction numbers,
 # v, w, the cos/sin pair that gives theta_r (or sigma for a moving follower), defined flag
 (Q_X, Q_Y, Q_A, Q_B, Q_V, Q_W, Q_C, Q_S, Q_OK) = range(9)
 N_PART = 9

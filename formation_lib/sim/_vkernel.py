@@ -53,9 +53,9 @@ Why this design
 The fuzzy laws (:class:`~formation_lib.control.pdc.PdcController`,
 :class:`~formation_lib.control.literal.LiteralPdcController`) run in the same lane loop as
 Kanayama's, through the same ``_equations.rk4_step``: their rule loop is written out as a walk
-of the premises (``_equations.fuzzy_tree``, the same numbers as the scalar rule loop), whose
+of the premises (``_eq_laws.fuzzy_tree``, the same numbers as the scalar rule loop), whose
 depth :func:`fuzzy_step_block` makes a constant of each inlined copy; ``e_theta`` by a
-polynomial ``atan2`` (``_equations.atan2_poly``). Not vectorised (falls back to the scalar
+polynomial ``atan2`` (``_eq_trig.atan2_poly``). Not vectorised (falls back to the scalar
 kernel, see :func:`unsupported`): the ``"clip"`` limiter policy, kinematic runs without a wheel
 limit, and angles outside the polynomial's reduction range (:data:`SINCOS_LIMIT`, checked
 before the run for the references and during it for the robots' headings, which then rerun on
