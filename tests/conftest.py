@@ -60,7 +60,11 @@ def repository_state():
 # issue 20 item 6: 20-120 s each; test_pdc ~9 s since its make_controller_names lost a ~12-s SCS
 # fallback), longest first; then every unit with a notebook or slow test;
 # then the rest in file order. test_scenarios' Kanayama-LMI sweeps and test_pdc's literal
-# verdict are units of their own (xdist_group marks there), so neither module is one long tail.
+# verdict carry xdist_group marks, so neither module is one long tail. xdist reads a group name
+# ending in "]" (``scenarios[kanayama-lmi]``, ``run_command[...]``, ``pdc[literal]``) as part of
+# a parametrised id, not as a group (``LoadGroupScheduling._split_scope`` compares the positions
+# of "@" and "]"), so each of those tests is a unit by itself, which is what they need here: the
+# name still places them in FIRST.
 FIRST = ("tests/test_portability.py", "tests/test_studies.py", "tests/test_batch_faults.py",
          "tests/test_notebooks.py", "nbval:larger_formations", "scenarios[kanayama-lmi]",
          "nbval:paper_calibration",
