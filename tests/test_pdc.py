@@ -438,7 +438,6 @@ def test_make_controller_names():
         make_controller("pdc", wheel_limit=5.0)
 
 
-
 def test_largest_rate_steps_down_when_the_boundary_solve_fails(monkeypatch):
     # adaptive._pdc_largest: the objective solve at the bisection's last feasible rate may come
     # back inaccurate (it does at mu = 0.05, after ~15 s of SCS); the design is then made one
@@ -461,6 +460,7 @@ def test_largest_rate_steps_down_when_the_boundary_solve_fails(monkeypatch):
     assert tried == [made.alpha, made.alpha - adaptive.ALPHA_TOL]
     assert lower.alpha == made.alpha - adaptive.ALPHA_TOL  # the same bisection, one step down
     assert lower.certification(np.array([[0.0, -0.5, 0.0]])).certified
+
 
 def _settling_time(t, pos, tol=4e-3):
     outside = np.nonzero(pos > tol)[0]

@@ -102,9 +102,9 @@ def test_formation_report_flags_only_the_crossing_run(tmp_path):
 # test_engine). What the studies compute is checked by the tests above, by
 # test_run_command (a notebook's metrics equal a direct call) and by nbval (the defaults).
 # The four runs (with test_batch_faults' two signal tests), back to back on a loaded machine:
-# 38.6 -> 26.6 s of user CPU (the
-# robustness defaults 14.7 -> 7.1 s, basins 12.5 -> 10.7 s with the first kernel's start; the
-# larger_formations run stays ~15 s: its GIF and the chain run, which is numpy-only).
+# 38.6 -> 26.6 s of user CPU (the robustness defaults 14.7 -> 7.1 s, basins 12.5 -> 10.7 s with
+# the first kernel's start; the larger_formations run stays ~15 s: its GIF and the chain run,
+# which is numpy-only).
 NOTEBOOK_RUNS = {
     "basins.ipynb": dict(n=2, t_final=2.0, compare_unlimited=False, engine="auto"),
     "larger_formations.ipynb": dict(runs=["wedge5_circle", "chain_circle", "collision_circle"],
