@@ -55,23 +55,32 @@ def repository_state():
 # unless its tests carry their own ``xdist_group`` mark: test_run_command's ten notebook runs are
 # split that way, or one worker would run all of them. xdist hands the units out in collection
 # order to whichever worker asks next, so the longest units go first: a long unit started last
-# would be the tail that the other worker waits for. FIRST: the units measured longest (idle
-# machine, make test of 1220fa9 with --durations, the unit tests' own units re-measured after
-# issue 20 item 6: 20-120 s each; test_pdc ~9 s since its make_controller_names lost a ~12-s SCS
-# fallback), longest first; then every unit with a notebook or slow test;
-# then the rest in file order. test_scenarios' Kanayama-LMI sweeps and test_pdc's literal
-# verdict carry xdist_group marks, so neither module is one long tail. xdist reads a group name
+# would be the tail that the other worker waits for. FIRST: every unit measured at 3 s or more
+# (idle machine, `make test` of 4a644f1 with --durations=0; the nbval cells split by notebook
+# from a run with per-worker time stamps), longest first
+# (longest-processing-time order); then every other unit with a notebook or slow test; then the
+# rest, each under ~3 s, in file order. The small units at the end are what evens out the two
+# workers: replayed through xdist's rule (a worker is sent its next unit when at most 2 of its
+# tests are pending), the measured durations end the two workers within 0.3 s of each other
+# (median over +-30 % random changes of every unit; 90 % within 0.7 s), where the order before
+# (18 units, test_sweep's 12 s among the file-order rest) left 5-7 s of one worker idle.
+# test_scenarios' Kanayama-LMI sweeps and test_pdc's literal verdict carry xdist_group marks, so
+# neither module is one long tail. xdist reads a group name
 # ending in "]" (``scenarios[kanayama-lmi]``, ``run_command[...]``, ``pdc[literal]``) as part of
 # a parametrised id, not as a group (``LoadGroupScheduling._split_scope`` compares the positions
 # of "@" and "]"), so each of those tests is a unit by itself, which is what they need here: the
-# name still places them in FIRST.
-FIRST = ("tests/test_portability.py", "tests/test_studies.py", "tests/test_batch_faults.py",
-         "tests/test_notebooks.py", "nbval:larger_formations", "scenarios[kanayama-lmi]",
-         "nbval:paper_calibration",
-         "run_command[pdc_design]", "tests/test_run_command.py", "tests/test_architecture.py",
-         "tests/test_bad_inputs.py", "tests/test_engine.py", "tests/test_vkernel.py",
-         "tests/test_scenarios.py", "tests/test_stored_designs.py", "tests/test_pdc.py",
-         "run_command[single_robot]", "pdc[literal]")
+# name still places them in FIRST. Re-rank after a change that moves a unit by ~5 s or more.
+FIRST = ("tests/test_notebooks.py", "tests/test_batch_faults.py", "nbval:larger_formations",
+         "scenarios[kanayama-lmi]", "tests/test_studies.py", "tests/test_portability.py",
+         "nbval:paper_calibration", "tests/test_architecture.py", "tests/test_scenarios.py",
+         "tests/test_engine.py", "tests/test_bad_inputs.py", "tests/test_stored_designs.py",
+         "tests/test_vkernel.py", "nbval:single_robot", "nbval:basins", "tests/test_sweep.py",
+         "tests/test_pdc.py", "run_command[pdc_design]", "nbval:explore",
+         "tests/test_env_stamp.py", "tests/test_literal_certificate.py",
+         "tests/test_run_command.py", "tests/test_certification.py", "nbval:paper_like",
+         "tests/test_formation.py", "tests/test_dynamics_derivation.py", "nbval:robustness",
+         "tests/test_simulate.py", "run_command[robustness]", "nbval:pdc_design",
+         "tests/test_fuzzy_walk.py", "tests/test_animation.py")
 
 
 def _group(item) -> str:
