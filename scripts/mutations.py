@@ -186,6 +186,25 @@ MUTATIONS = [
              "dict.fromkeys((lo, max(lo - ALPHA_TOL, 0.0), 0.5 * lo, 0.0))",
              "dict.fromkeys((lo, 0.5 * lo, 0.0))",
              ("tests/test_pdc.py::test_largest_rate_steps_down_when_the_boundary_solve_fails",)),
+    Mutation("scs-after-any-answer", "the SCS fallback ran after CLARABEL's optimal_inaccurate "
+             "and infeasible answers (24-94 s, 5-6 s each) and never turned one into optimal",
+             "formation_lib/control/lmi.py",
+             "            if status not in FALLBACK_STATUSES:\n"
+             "                break  # an answer, if not an accurate one: the fallback never "
+             "improved one\n", "",
+             ("tests/test_lmi.py::test_no_fallback_after_an_inaccurate_answer",)),
+    Mutation("scs-after-infeasible", "the SCS fallback ran after CLARABEL's infeasibility "
+             "certificate (5-6 s on the literal reading's problem) and always agreed",
+             "formation_lib/control/lmi.py",
+             "            if status not in FALLBACK_STATUSES:\n"
+             "                break  # an answer, if not an accurate one: the fallback never "
+             "improved one\n", "",
+             ("tests/test_lmi.py::test_no_fallback_after_infeasible",)),
+    Mutation("no-scs-when-clarabel-gives-no-answer", "the fallback is still tried when the "
+             "first solver gives no answer", "formation_lib/control/lmi.py",
+             'FALLBACK_STATUSES = ("solver_error", "user_limit")',
+             'FALLBACK_STATUSES = ("solver_error",)',
+             ("tests/test_lmi.py::test_a_first_solver_that_stops_short_falls_back_to_the_second",)),
 ]
 
 def _copy_checkout(dest: Path) -> None:

@@ -136,3 +136,47 @@ def test_a_first_solver_that_stops_short_falls_back_to_the_second(monkeypatch):
     sol = short.solve(0.2)
     assert (full.solver, sol.solver) == ("CLARABEL", "SCS")
     np.testing.assert_allclose(sol.X, full.X, atol=1e-5)  # SCS at eps 1e-9, as above
+
+
+def _solvers_called(monkeypatch) -> list[str]:
+    import cvxpy
+
+    called = []
+    solve = cvxpy.Problem.solve
+
+    def recording(self, *args, **kwargs):
+        called.append(kwargs.get("solver"))
+        return solve(self, *args, **kwargs)
+
+    monkeypatch.setattr(cvxpy.Problem, "solve", recording)
+    return called
+
+
+def test_no_fallback_after_an_inaccurate_answer(monkeypatch):
+    # lmi.FALLBACK_STATUSES: CLARABEL's optimal_inaccurate (what a decay-rate bisection's
+    # boundary gives, adaptive._pdc_largest) is an answer: raised at once, SCS not tried (it
+    # spent 24-94 s there and never came back optimal). Made here by stopping CLARABEL after 2
+    # iterations with its "reduced accuracy" tolerances loose, which it then reports as
+    # AlmostSolved (optimal_inaccurate), not MaxIterations (user_limit, above)
+    from formation_lib.control import lmi
+
+    monkeypatch.setitem(lmi._SOLVER_OPTIONS, "CLARABEL", {
+        "max_iter": 2, **{f"reduced_tol_{k}": 1e3 for k in ("gap_abs", "gap_rel", "feas",
+                                                            "ktratio")}})
+    problem = LmiProblem(3, [], _lyapunov(A_STABLE), objective=lambda X, M: -sum(
+        X[i, i] for i in range(3)), margin=1e-3)
+    called = _solvers_called(monkeypatch)
+    with pytest.raises(LmiInfeasibleError, match="'optimal_inaccurate' from CLARABEL") as info:
+        problem.solve(0.2)
+    assert info.value.status == "optimal_inaccurate"
+    assert called == ["CLARABEL"]
+
+
+def test_no_fallback_after_infeasible(monkeypatch):
+    # CLARABEL's infeasibility certificate is an answer too: SCS said infeasible after it every
+    # time (5-6 s each on the literal reading's 528-block problem)
+    called = _solvers_called(monkeypatch)
+    with pytest.raises(LmiInfeasibleError) as info:
+        LmiProblem(3, [], _lyapunov(np.diag([0.1, -1.0, -1.0]))).solve(0.0)
+    assert info.value.status == "infeasible"
+    assert called == ["CLARABEL"]

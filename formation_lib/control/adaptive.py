@@ -169,7 +169,16 @@ def _feasible_at(spec: PdcSpec, alpha: float) -> bool:
 
 
 def _pdc_largest(spec: PdcSpec, hi: float):
-    """The PDC design at the largest certifiable rate <= ``hi`` (bisection), or None."""
+    """The PDC design at the largest certifiable rate <= ``hi`` (bisection), or None.
+
+    The bisection's last feasible rate is a feasibility solve; the design there maximises
+    ``log det X`` on the boundary of the feasible set, where CLARABEL often returns
+    ``optimal_inaccurate`` (mu = 0.04-0.07 and 0.1 m/s with the default region, measured). The
+    design is then made one bisection tolerance lower, where CLARABEL solves it to ``optimal``:
+    at most 1e-3 1/s of certified rate is given up. The SCS fallback is not tried on that
+    answer (:data:`formation_lib.control.lmi.FALLBACK_STATUSES`): it spent 24-94 s there and
+    never came back ``optimal``.
+    """
     rules = pdc_rules(spec.region)
     mu = input_bound(spec.region, spec.robot, spec.wheel_limit, spec.mu)
     problem = _pdc_problem(spec, rules, mu)
@@ -186,6 +195,7 @@ def _pdc_largest(spec: PdcSpec, hi: float):
             else:
                 top = mid
     # the objective solve at the feasibility boundary may come back inaccurate: step down
+    # (docstring); 0.5 lo and 0 are the last resorts should the step down fail as well
     for alpha in dict.fromkeys((lo, max(lo - ALPHA_TOL, 0.0), 0.5 * lo, 0.0)):
         try:
             return design_pdc(dataclasses.replace(spec, alpha=float(alpha)))

@@ -23,8 +23,10 @@ dropped one at a time, make it feasible, so a too-small input bound or region is
 ``alpha`` is a cvxpy ``Parameter``; the problems are DPP, so a bisection on ``alpha``
 (:meth:`LmiProblem.max_alpha`) compiles once and re-solves quickly.
 
-Solvers: CLARABEL (interior point, default) and SCS (first-order, fallback when the first solver
-raises ``cvxpy.SolverError``; run at tight tolerances since the margins are small).
+Solvers: CLARABEL (interior point, default) and SCS (first-order, run at tight tolerances since the
+margins are small): the fallback, tried only when the first solver gives no answer (it raises
+``cvxpy.SolverError`` or stops at its iteration or time limit), never after an answer, accurate or
+not (see :data:`FALLBACK_STATUSES` for the evidence).
 
 Source of the LMI families: Tanaka & Wang (2001), Thms. 2.2 and 2.3 (stability with and without
 the cross terms), Sec. 3.2 (decay rate, ``X A^T + A X + 2 alpha X < 0``), Sec. 3.3 (initial
@@ -55,12 +57,39 @@ __all__ = [
     "recheck_blocks",
     "require_right_signs",
     "solver_version",
+    "FALLBACK_STATUSES",
 ]
 
 SOLVERS = ("CLARABEL", "SCS")
 
 # SCS stops at 1e-4 relative residuals by default, too coarse for margins of 1e-5.
 _SOLVER_OPTIONS = {"CLARABEL": {}, "SCS": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 50_000}}
+
+FALLBACK_STATUSES = ("solver_error", "user_limit")
+"""First-solver outcomes after which :meth:`LmiProblem.solve` tries the fallback solver: no
+answer at all (``cvxpy.SolverError``: CLARABEL's ``NumericalError`` or ``InsufficientProgress``)
+or a stop at an iteration or time limit (cvxpy's ``user_limit``). This is where SCS has
+helped: in ``make studies``' paper_calibration_full CLARABEL raised ``SolverError`` twice, and
+SCS solved one of the two (a PDC design at the requested 0.05 1/s, 4.8 s) to ``optimal``; that
+design is in the study's committed outputs.
+
+Not after an answer (``optimal_inaccurate``, ``infeasible``, ``infeasible_inaccurate``, ...): on
+the evidence of every LMI solve of ``make test`` (the 11 notebooks at their defaults included),
+of ``make studies``' paper_calibration_full and larger_formations runs, and of
+``make_controller("pdc", mu=...)`` at mu = 0.04, 0.05, 0.06, 0.07 and 0.1 m/s (2026-12-18,
+CLARABEL 0.11.1, SCS 3.3.2 at eps 1e-9 and 50,000 iterations), SCS never turned such an answer
+into ``optimal``:
+
+- after CLARABEL's ``infeasible`` (10 solves: the literal reading's 528-block cross-term
+  problem, 5-6 s of SCS each, and the small diagnosed problems of the tests) SCS said
+  ``infeasible`` too;
+- after ``optimal_inaccurate`` at a decay-rate bisection's boundary (every mu above) it spent
+  24-94 s (machine loaded) and came back ``optimal_inaccurate``; the design was then made one
+  bisection step lower (:mod:`formation_lib.control.adaptive`) by CLARABEL at once.
+
+No committed output came from SCS after such an answer (the one SCS design above followed a
+``SolverError``, where the fallback is kept), so none changes; the fallback now costs nothing
+where it never helped."""
 
 
 class LmiError(RuntimeError):
@@ -294,7 +323,7 @@ class LmiProblem:
         Strictness margin, > 0 (units of the blocks).
     solver : {"CLARABEL", "SCS"}
     fallback_solver : {"CLARABEL", "SCS"} or None
-        Tried when ``solver`` raises ``cvxpy.SolverError``.
+        Tried when ``solver`` gives no answer (:data:`FALLBACK_STATUSES`).
     omit : sequence of str
         Families left out (used by the infeasibility diagnosis).
     """
@@ -401,8 +430,8 @@ class LmiProblem:
                    ) -> tuple[str, str, float]:
         """Solve once; returns (status, solver used, wall time [s]).
 
-        The fallback solver is tried when the first raises ``cvxpy.SolverError`` or returns
-        anything but ``optimal``; if neither succeeds the first solver's status is returned.
+        The fallback solver is tried only when the first gives no answer (its status in
+        :data:`FALLBACK_STATUSES`); if neither succeeds the first solver's status is returned.
         The bisection (``feasibility=True``) uses the first solver only: a failure there just
         means "not certified at this rate", and the slow first-order fallback at every point
         near the boundary would cost seconds. ``fallback=False``: the first solver only.
@@ -427,6 +456,8 @@ class LmiProblem:
             if status == cp.OPTIMAL:
                 return result
             first = first or result
+            if status not in FALLBACK_STATUSES:
+                break  # an answer, if not an accurate one: the fallback never improved one
         return first
 
     def is_feasible(self, alpha: float) -> bool:
