@@ -420,9 +420,10 @@ def test_make_controller_names():
         make_controller("pdc", gain=3)
     # an input bound too small for the requested rate: the largest certifiable rate below it
     # (0.0756 1/s measured; bisection to 1e-3 1/s), still certified from the paper's start.
-    # mu = 0.08, not 0.05: at 0.04-0.07 and 0.1 CLARABEL returns optimal_inaccurate at the
-    # bisection's boundary and the SCS fallback spends ~15 s before the step down (measured);
-    # the step down is tested by itself below, on a boundary made to fail
+    # mu = 0.08: its boundary solve is accurate (at 0.04-0.07 and 0.1 CLARABEL returns
+    # optimal_inaccurate there and the design is made one step down; before lmi's
+    # FALLBACK_STATUSES an SCS fallback first spent 24-94 s on it); the step down is tested by
+    # itself below, on a boundary made to fail
     tight = make_controller("pdc", mu=0.08)
     assert tight.certification.certified and 0.0 < tight.design.alpha < 0.15
     assert "requested 0.15 1/s, certified" in str(tight.certification)
@@ -440,7 +441,7 @@ def test_make_controller_names():
 
 def test_largest_rate_steps_down_when_the_boundary_solve_fails(monkeypatch):
     # adaptive._pdc_largest: the objective solve at the bisection's last feasible rate may come
-    # back inaccurate (it does at mu = 0.05, after ~15 s of SCS); the design is then made one
+    # back inaccurate (it does at mu = 0.05: CLARABEL's optimal_inaccurate); the design is made one
     # tolerance lower. The failure is made here, at mu = 0.08, whose boundary solve succeeds.
     from formation_lib.control import adaptive
     from formation_lib.control.lmi import LmiError
