@@ -44,7 +44,7 @@ import numpy as np
 from formation_lib.control.conditions import VELOCITY_TOL, Region, input_bound
 from formation_lib.control.kanayama_lmi import KanayamaLmiSpec, design_kanayama_lmi
 from formation_lib.control.lmi import LmiError, LmiInfeasibleError
-from formation_lib.control.pdc import PdcSpec, _pdc_problem, design_pdc, pdc_rules
+from formation_lib.control.pdc import PdcSpec, _shared_problem, design_pdc
 from formation_lib.control.stored import stored_design
 
 __all__ = ["VelocityRange", "reference_velocities", "candidate_regions", "certified_design",
@@ -164,8 +164,7 @@ def _spec_e0(points):
 
 
 def _feasible_at(spec: PdcSpec, alpha: float) -> bool:
-    mu = input_bound(spec.region, spec.robot, spec.wheel_limit, spec.mu)
-    return _pdc_problem(spec, pdc_rules(spec.region), mu).is_feasible(alpha)
+    return _shared_problem(spec).is_feasible(alpha)
 
 
 def _pdc_largest(spec: PdcSpec, hi: float):
@@ -179,9 +178,7 @@ def _pdc_largest(spec: PdcSpec, hi: float):
     answer (:data:`formation_lib.control.lmi.FALLBACK_STATUSES`): it spent 24-94 s there and
     never came back ``optimal``.
     """
-    rules = pdc_rules(spec.region)
-    mu = input_bound(spec.region, spec.robot, spec.wheel_limit, spec.mu)
-    problem = _pdc_problem(spec, rules, mu)
+    problem = _shared_problem(spec)
     if problem.is_feasible(hi):
         lo = hi
     elif not problem.is_feasible(0.0):

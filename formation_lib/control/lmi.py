@@ -448,7 +448,12 @@ class LmiProblem:
                 with warnings.catch_warnings():
                     # an inaccurate solve is reported through its status, which raises later
                     warnings.simplefilter("ignore", UserWarning)
-                    problem.solve(solver=name, **_SOLVER_OPTIONS[name])
+                    # SCS starts cold: cvxpy would warm-start it from an earlier SCS solve of
+                    # this problem, and a design must not depend on which solves a reused
+                    # problem saw before (pdc._shared_problem). CLARABEL's "warm start" only
+                    # updates its data in place; it restarts from scratch (bit-identical)
+                    problem.solve(solver=name, warm_start=name != "SCS",
+                                  **_SOLVER_OPTIONS[name])
                 status = str(problem.status)
             except cp.SolverError:
                 status = "solver_error"

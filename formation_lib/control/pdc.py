@@ -79,7 +79,9 @@ Design and Analysis*, Wiley 2001 (Chs. 2-3).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -301,6 +303,27 @@ def _pdc_problem(spec: PdcSpec, rules: SectorRules, mu: float | None) -> LmiProb
                       solver=spec.solver, fallback_solver=spec.fallback_solver)
 
 
+def _shared_problem(spec: PdcSpec) -> LmiProblem:
+    """:func:`_pdc_problem` of ``spec``'s own rules and input bound, one per spec up to its
+    decay rate and per thread, reused by every solve of a design search (cached).
+
+    ``alpha`` is a cvxpy ``Parameter`` of the problem, so the feasibility solves of a
+    bisection and the design at its last rate (:func:`formation_lib.control.adaptive`), and
+    :func:`design_pdc` of the same request at another rate, pose and canonicalise it once
+    instead of once each (~0.4 s each). A design from a reused problem is bit for bit the one
+    from a fresh problem (X and the gains, checked on five specs, boundary solves included):
+    CLARABEL starts from scratch at every solve, and the fallback solve starts cold
+    (:meth:`LmiProblem.solve`). One problem per thread: its variables hold one solve's values.
+    """
+    return _problem_for(dataclasses.replace(spec, alpha=0.0), threading.get_ident())
+
+
+@functools.lru_cache(maxsize=32)
+def _problem_for(spec: PdcSpec, thread: int) -> LmiProblem:
+    return _pdc_problem(spec, pdc_rules(spec.region),
+                        input_bound(spec.region, spec.robot, spec.wheel_limit, spec.mu))
+
+
 def _pdc_builder(spec: PdcSpec, rules: SectorRules, mu: float | None):
     """The numpy block builder of the PDC LMIs (18)-(21) (:data:`~formation_lib.control.lmi.
     BlockBuilder`): posed in cvxpy by :func:`_pdc_problem`, re-checked alone for a stored
@@ -352,7 +375,7 @@ def design_pdc(spec: PdcSpec = PdcSpec()) -> PdcDesign:
     """
     rules = pdc_rules(spec.region)
     mu = input_bound(spec.region, spec.robot, spec.wheel_limit, spec.mu)
-    sol = _pdc_problem(spec, rules, mu).solve(spec.alpha)
+    sol = _shared_problem(spec).solve(spec.alpha)
     F = np.stack(sol.F)
     _freeze(sol.X, sol.P, F)
     return PdcDesign(spec=spec, rules=rules, X=sol.X, P=sol.P, F=F, alpha=sol.alpha, mu=mu,
@@ -366,9 +389,7 @@ def max_decay_rate(spec: PdcSpec = PdcSpec(), hi: float = 3.0, tol: float = 1e-3
 
     ``spec.alpha`` is ignored; returns the last feasible bisection point (``tol`` [1/s]).
     """
-    rules = pdc_rules(spec.region)
-    mu = input_bound(spec.region, spec.robot, spec.wheel_limit, spec.mu)
-    return _pdc_problem(spec, rules, mu).max_alpha(hi, tol)
+    return _shared_problem(spec).max_alpha(hi, tol)
 
 
 
