@@ -308,7 +308,7 @@ def _shared_problem(spec: PdcSpec) -> LmiProblem:
     decay rate and per thread, reused by every solve of a design search (cached).
 
     ``alpha`` is a cvxpy ``Parameter`` of the problem, so the feasibility solves of a
-    bisection and the design at its last rate (:func:`formation_lib.control.adaptive`), and
+    bisection and the design at its last rate (:mod:`formation_lib.control.adaptive`), and
     :func:`design_pdc` of the same request at another rate, pose and canonicalise it once
     instead of once each (~0.4 s each). A design from a reused problem is bit for bit the one
     from a fresh problem (X and the gains, checked on five specs, boundary solves included):
