@@ -281,7 +281,8 @@ def design_kanayama_lmi(spec: KanayamaLmiSpec = KanayamaLmiSpec()) -> KanayamaLm
             grid.append(((kx, ky, kt), math.nan))
             continue
         try:
-            alpha = problem.max_alpha(spec.alpha_max, spec.alpha_tol, lo=floor)
+            alpha = problem.max_alpha(spec.alpha_max, spec.alpha_tol, lo=floor,
+                                      lo_feasible=True)
         except LmiInfeasibleError:
             alpha = math.nan
         grid.append(((kx, ky, kt), alpha))

@@ -470,13 +470,16 @@ class LmiProblem:
         status, _, _ = self._solve_raw(alpha, feasibility=True)
         return status == cp.OPTIMAL
 
-    def max_alpha(self, hi: float, tol: float = 1e-3, lo: float = 0.0) -> float:
+    def max_alpha(self, hi: float, tol: float = 1e-3, lo: float = 0.0, *,
+                  lo_feasible: bool = False) -> float:
         """Largest decay rate in ``[lo, hi]`` at which the LMIs are feasible, by bisection.
 
         Returns the last *feasible* point (within ``tol`` [1/s] of the supremum); raises
-        :class:`LmiInfeasibleError` when ``lo`` itself is infeasible.
+        :class:`LmiInfeasibleError` when ``lo`` itself is infeasible. ``lo_feasible=True``: the
+        caller has just seen :meth:`is_feasible` hold at ``lo``, so it is not solved again (the
+        same deterministic solve; a gain-grid search saves one solve per feasible point).
         """
-        if not self.is_feasible(lo):
+        if not lo_feasible and not self.is_feasible(lo):
             # the objective problem's status from the first solver, as diagnosed before; its
             # fallback (SCS to 1e-9) spent ~15 s of 50,000 iterations on a set that is empty,
             # and the error is raised whatever it says
