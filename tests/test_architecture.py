@@ -60,6 +60,9 @@ QUICK_EXAMPLE = textwrap.dedent("""
     import formation_lib, os
     print(formation_lib.__file__)
     print(round(tracking_metrics(result).robot("robot0")["max_position_error_m"], 3))
+    from formation_lib.sim import engine
+    stats = engine._builtin_kernel().stats  # the scalar kernel's disk-cache loads and misses
+    print(sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))
     try:  # the package folder itself must refuse a write (else the test proves nothing)
         open(os.path.join(os.path.dirname(formation_lib.__file__), "probe"), "w").close()
         print("written")
@@ -86,10 +89,43 @@ def _unprivileged(argv: list[str]) -> list[str]:
             "--inh-caps=-all,+dac_read_search", "--ambient-caps=+dac_read_search", *argv]
 
 
+def _seed_kernel_cache(target: Path, cache: Path) -> bool:
+    """Copy this checkout's warm kernel cache to where numba looks for the installed copy's.
+
+    numba keeps a source file's entries in ``<NUMBA cache dir>/<folder>_<sha1 of the source
+    folder's absolute path>`` and stamps them with a hash of the source's content
+    (``numba/core/caching.py``: ``get_suitable_cache_subpath``, ``_hash_source_file``); the
+    entries' keys are the signature, the CPU and the function's bytecode. The installed sources
+    are byte copies of the checkout's, so the checkout's entries (written by ``make test``'s
+    warm-up) load for the installed copy once they are in the folder its path gives. False
+    when the checkout's cache holds no scalar kernel (the test then compiles it cold).
+    """
+    from numba.core.caching import _CacheLocator
+
+    from formation_lib.sim import engine
+
+    def folder(root: Path) -> str:
+        return _CacheLocator.get_suitable_cache_subpath(str(root / "formation_lib" / "sim"
+                                                            / "_kernel.py"))
+
+    ours = Path(engine._user_root()) / folder(ROOT)
+    if not any(ours.glob("_kernel.kernel-*.nbi")):
+        return False
+    theirs = cache / "formation_lib" / "numba" / Path(engine._user_root()).name / folder(target)
+    shutil.copytree(ours, theirs)
+    return True
+
+
 def test_installed_read_only_outside_the_repository():
     # a regular (non-editable) install of the package into a folder made read-only, used from a
     # folder outside the checkout by a user who cannot write it (nobody, when the suite runs as
-    # root): the numba cache must go to the user's cache, not the package
+    # root): the numba cache must be looked up in (and written to) the user's cache, never the
+    # package. The user's cache is seeded with this checkout's warm kernels (_seed_kernel_cache):
+    # the run then loads the scalar kernel from the user's cache (~1 s) instead of compiling it
+    # (~18 s of CPU). What this no longer runs when seeded: a cold compile and its save by that
+    # user; the save goes through the same locator (numba's UserProvidedCacheLocator, folder
+    # set by engine.compiled_module), and a cold compile into a fresh cache is what make test's
+    # warm-up does on a clean clone (CI).
     base = Path(tempfile.mkdtemp(prefix="formation_lib-ro-"))  # not tmp_path: 0700 for root
     try:
         base.chmod(0o755)
@@ -104,17 +140,27 @@ def test_installed_read_only_outside_the_repository():
             folder.mkdir()
             if os.getuid() == 0:
                 os.chown(folder, NOBODY, NOBODY)
+        seeded = _seed_kernel_cache(target, cache)
+        if os.getuid() == 0:
+            for path in cache.rglob("*"):
+                os.chown(path, NOBODY, NOBODY)
         env = {**os.environ, "PYTHONPATH": str(target), "XDG_CACHE_HOME": str(cache),
                "HOME": str(work)}
         env.pop("NUMBA_CACHE_DIR", None)
         out = subprocess.run(_unprivileged([sys.executable, "-c", QUICK_EXAMPLE]), cwd=work,
                              env=env, capture_output=True, text=True, timeout=300)
         assert out.returncode == 0, out.stderr
-        where, peak, probe = out.stdout.split()
+        where, peak, hits, misses, probe = out.stdout.split()
         assert Path(where).is_relative_to(target)
         assert probe == "refused", "the package folder was writable: nothing was tested"
         assert float(peak) == pytest.approx(0.5)  # the initial lateral error is the peak
-        assert any((cache / "formation_lib" / "numba").rglob("*.nbi"))
+        if seeded:  # found in the user's cache, at the folder the installed path gives
+            assert int(hits) >= 1 and int(misses) == 0, (
+                f"the seeded kernel was not loaded (hits, misses = {hits}, {misses}): numba's "
+                "cache layout is not the one _seed_kernel_cache copies into")
+        else:  # compiled cold and saved into the user's cache
+            assert int(misses) == 1
+            assert any((cache / "formation_lib" / "numba").rglob("_kernel.kernel-*.nbi"))
         assert not list(target.rglob("*.nbi")), "numba wrote its cache into the package"
     finally:
         for path in (base / "site").rglob("*"):
