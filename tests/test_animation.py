@@ -8,7 +8,7 @@ import pytest
 from PIL import Image
 
 from formation_lib.studies.experiments import formation_run
-from formation_lib.viz.animation import frame_indices, robot_outline, write_gif
+from formation_lib.viz.animation import _frames, _scene, frame_indices, robot_outline, write_gif
 from formation_lib.viz.plotting import draw_robot
 
 
@@ -37,6 +37,24 @@ def test_same_result_gives_the_same_bytes(run, tmp_path):
     a = write_gif(run, tmp_path / "a.gif", fps=8, duration=1.0, dpi=40)
     b = write_gif(run, tmp_path / "b.gif", fps=8, duration=1.0, dpi=40)
     assert a.read_bytes() == b.read_bytes()
+
+
+@pytest.mark.parametrize("ghosts,trail,size_in,dpi", [
+    (True, None, 2.0, 40),  # a small plot: trails under the legend in every frame
+    (False, 0.5, 4.0, 20),  # a large one: nothing near the legend (it comes from a background)
+])
+def test_blitted_frames_have_the_pixels_of_a_full_redraw(run, ghosts, trail, size_in, dpi):
+    # write_gif draws the static background once and only the moving artists per frame; that
+    # is a shortcut only if every frame equals the figure redrawn whole (a moving artist below
+    # a static one, e.g. a body under the grid, or a trail drawn over the legend, breaks it)
+    frames = frame_indices(len(run.time), 6)
+    kw = dict(params=None, trail=trail, ghosts=ghosts, title="t", size_in=size_in, dpi=dpi,
+              margin=1.0)
+    blitted = _frames(*_scene(run, list(run.names), frames, **kw), len(frames))
+    redrawn = _frames(*_scene(run, list(run.names), frames, **kw), len(frames), blit=False)
+    for j, (a, b) in enumerate(zip(blitted, redrawn, strict=True)):
+        assert np.array_equal(np.asarray(a), np.asarray(b)), f"frame {j} differs"
+    assert not np.array_equal(np.asarray(blitted[0]), np.asarray(blitted[-1]))
 
 
 def test_no_partial_file_is_left_behind(run, tmp_path):
