@@ -17,48 +17,34 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
 import _warm_kernel  # noqa: E402
+import check_portability  # noqa: E402
+from _batch_checks import check_run_outputs  # noqa: E402
 from figures_batch import BATCH, NOTEBOOKS  # noqa: E402
 
 pm = pytest.importorskip("papermill")
 
 pytestmark = pytest.mark.notebook
 
-METRIC_FIELDS = ("max_position_error_m", "steady_position_error_m", "max_orientation_error_rad",
-                 "steady_orientation_error_rad", "settling_time_s",
-                 "max_kinematic_velocity_error", "steady_kinematic_velocity_error",
-                 "max_wheel_speed_rad_s")
-
-
 def _figures_snapshot() -> dict[str, int]:
     figures = ROOT / "figures"
     return {str(p): p.stat().st_mtime_ns for p in figures.rglob("*") if p.is_file()}
 
 
-@pytest.mark.parametrize("run", BATCH, ids=[r.name for r in BATCH])
+# The batch runs that tests/test_portability.py executes in full under the portable dispatch
+# profile are not run again here: that test checks their files with check_run_outputs (every
+# metric field, the claims, every named figure) besides comparing their bytes with figures/.
+# What only this test checks for them, a t_final given by papermill reaching the notebook, is
+# the same code path for every run, checked on the others.
+SHORT_RUNS = [r for r in BATCH if r.name not in check_portability.SUBSET]
+
+
+@pytest.mark.parametrize("run", SHORT_RUNS, ids=[r.name for r in SHORT_RUNS])
 def test_batch_run_writes_figures_and_metrics(run, tmp_path):
     before = _figures_snapshot()
     params = dict(run.parameters, t_final=2.0, output_dir=str(tmp_path))
     _warm_kernel.execute_notebook(str(NOTEBOOKS / run.notebook), str(tmp_path / "executed.ipynb"),
                                   parameters=params, cwd=str(NOTEBOOKS))
-    metrics = json.loads((tmp_path / "metrics" / f"{run.name}.json").read_text())
-    assert metrics["parameters"]["t_final"] == 2.0
-    if run.notebook == "pdc_design.ipynb":
-        assert {"design", "literal", "trajectories"} <= set(metrics)
-    else:
-        for robot, values in metrics["robots"].items():
-            missing = [k for k in METRIC_FIELDS if k not in values]
-            assert not missing, f"{robot} lacks {missing}"
-    if len(metrics.get("robots", ())) > 1:
-        assert "min_inter_robot_distance_m" in metrics
-    assert metrics["claims"], "every run states the paper's claims it checks"
-    stems = list(params.get("figure_names", {}).values())
-    if run.notebook == "paper_like.ipynb":  # the paper's figure numbers, in figures/paper_like/
-        from formation_lib.studies.calibration import PAPER_FIGURE_STEMS
-
-        stems = [f"paper_like/{s}" for s in PAPER_FIGURE_STEMS[params["claims_key"]].values()]
-    for stem in stems:
-        for ext in ("png", "svg"):
-            assert (tmp_path / f"{stem}.{ext}").stat().st_size > 0
+    check_run_outputs(run, tmp_path, t_final=2.0)
     assert _figures_snapshot() == before, "a test run wrote into figures/"
 
 

@@ -44,8 +44,16 @@ def test_profile_disables_the_widest_simd_of_this_cpu():
     assert not {"OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE"} & set(profile)
 
 
-def test_batch_subset_writes_the_committed_bytes_under_another_dispatch_profile():
-    changed, seconds, log = check_portability.run(ROOT)
+def test_batch_subset_writes_the_committed_bytes_under_another_dispatch_profile(tmp_path):
+    # also the batch test of these runs (tests/test_notebooks.py runs the others with a short
+    # t_final): every metric field, the claims and every named figure, here in full
+    from _batch_checks import check_run_outputs
+    from figures_batch import BATCH
+
+    changed, seconds, log = check_portability.run(ROOT, keep=tmp_path)
+    written = tmp_path / "checkout" / "figures"
+    for run in (r for r in BATCH if r.name in check_portability.SUBSET):
+        check_run_outputs(run, written)
     assert not changed, (
         f"under {check_portability.dispatch_profile()} these files differ from the committed "
         f"figures/ (machine-dependent digits, or figures/ older than the code: make figures):\n  "
