@@ -166,9 +166,97 @@ def _kernels_without_agg() -> None:
     nbval_kernel.start_new_kernel = start_new_kernel  # RunningKernel looks it up here
 
 
+# - one kernel per worker for all its notebooks (fast4): a new kernel costs ~3 s of CPU before
+#   a notebook's first cell (interpreter, ipykernel, then the library, matplotlib and numba's
+#   cached kernels, imported by nearly every notebook). Between notebooks the kernel gets what a
+#   new one would have: a new session (user namespace, history and execution count cleared),
+#   every figure closed, the rcParams and warning filters of the fresh kernel restored (which
+#   also forgets the warnings already shown, so a warning a notebook prints is printed again),
+#   and the notebook's folder as working folder. Imported modules stay (the library keeps no
+#   state between calls but caches of deterministic results). A kernel that died or does not
+#   answer the reset is replaced by a new one.
+_NBVAL_WARM = """\
+import sys, types, warnings
+import matplotlib, matplotlib.pyplot
+sys.modules["_formation_lib_nbval"] = types.SimpleNamespace(
+    rc=matplotlib.rcParams.copy(), filters=list(warnings.filters))
+"""
+_NBVAL_RESET = """\
+import os as _os, sys as _sys, warnings as _warnings
+import matplotlib as _mpl, matplotlib.pyplot as _plt
+_plt.close("all")
+_fresh = _sys.modules["_formation_lib_nbval"]
+_mpl.rcParams.update(_fresh.rc)
+_warnings.resetwarnings()  # a new filter version: every module's record of shown warnings
+_warnings.filters[:] = _fresh.filters  # is dropped at its next warning
+_os.chdir({cwd!r})
+get_ipython().reset(new_session=True)
+"""
+_NBVAL_POOL: list = []
+
+
+def _shared_nbval_kernels() -> None:
+    try:
+        from nbval import plugin as nbval_plugin
+    except ImportError:
+        return
+    base = nbval_plugin.RunningKernel
+    if getattr(base, "_formation_lib", False):
+        return
+
+    class SharedKernel(base):
+        """nbval's kernel, kept for the next notebook of this worker (``stop`` pools it)."""
+
+        _formation_lib = True
+
+        def __new__(cls, kernel_name, cwd=None, startup_timeout=60):
+            while _NBVAL_POOL:
+                kernel = _NBVAL_POOL.pop()
+                if kernel.is_alive() and kernel.kernel_name == kernel_name:
+                    try:
+                        kernel.run_silently(_NBVAL_RESET.format(cwd=cwd or os.getcwd()))
+                        return kernel  # __init__ below sees it started
+                    except Exception:  # noqa: BLE001 - a kernel that cannot reset: a new one
+                        pass
+                kernel.shut_down()
+            return super().__new__(cls)
+
+        def __init__(self, kernel_name, cwd=None, startup_timeout=60):
+            if getattr(self, "kernel_name", None) is not None:
+                return
+            super().__init__(kernel_name, cwd=cwd, startup_timeout=startup_timeout)
+            self.kernel_name = kernel_name
+            self.run_silently(_NBVAL_WARM)
+
+        def run_silently(self, code: str, timeout: float = 120.0) -> None:
+            msg_id = self.kc.execute(code, silent=True, store_history=False)
+            while True:
+                reply = self.get_message(stream="shell", timeout=timeout)
+                if reply["parent_header"].get("msg_id") == msg_id:
+                    break
+            self.await_idle(msg_id, timeout)  # its iopub messages consumed
+            if reply["content"]["status"] != "ok":
+                raise RuntimeError(f"kernel reset failed: {reply['content'].get('evalue')}")
+
+        def stop(self):
+            _NBVAL_POOL.append(self)
+
+        def shut_down(self):
+            if self.is_alive():
+                base.stop(self)
+
+    nbval_plugin.RunningKernel = SharedKernel  # IPyNbFile.setup looks it up here
+
+
 def pytest_sessionstart(session):
     if getattr(session.config.option, "nbval", False):
         _kernels_without_agg()
+        _shared_nbval_kernels()
+
+
+def pytest_sessionfinish(session):
+    while _NBVAL_POOL:
+        _NBVAL_POOL.pop().shut_down()
 
 
 def pytest_collection_finish(session):
