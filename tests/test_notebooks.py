@@ -98,9 +98,13 @@ def test_jupyterlab_serves_the_notebooks(tmp_path):
             proc.kill()
 
 
-def test_failing_batch_run_names_notebook_parameters_and_cell(tmp_path):
-    # a failing run must stop the batch naming what failed, and leave output_dir untouched
+def test_failing_batch_run_names_notebook_parameters_and_cell(tmp_path, monkeypatch):
+    # a failing run must stop the batch naming what failed, and leave output_dir untouched; on
+    # this process's warm kernel (the message is tested here, the batch's own kernels by
+    # tests/test_batch_faults.py)
     from figures_batch import Run, execute
+
+    _warm_kernel.patch(monkeypatch)
 
     bad = Run("bad_dt", "single_robot.ipynb", dict(BATCH[0].parameters, dt=-1.0, t_final=1.0))
     out = tmp_path / "figures"
