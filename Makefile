@@ -55,7 +55,9 @@ notebooks: $(STAMP)
 # per notebook (its cells stay on one worker, in order), the longest units first
 # (tests/conftest.py: FIRST, measured); --no-loadscope-reorder keeps that order (xdist would
 # sort the units by their number of tests). tests/conftest.py keeps MPLBACKEND=Agg (set here for
-# the tests) away from nbval's kernels: the committed outputs hold the inline backend's images.
+# the tests) away from nbval's kernels: the committed outputs hold the inline backend's images;
+# and it gives each worker one nbval kernel for all its notebooks, reset to a new kernel's state
+# between them (~5 s of CPU less per notebook).
 # pytest exits 5 when it collected no test, and conftest makes "--nbval collected no notebook
 # cell" an error: both are failures here, said out loud. nbval's plugin imports nbformat before
 # any conftest.py runs, and that import builds jsonschema's IRI grammar (~2.7 s of CPU in each of
