@@ -102,7 +102,13 @@ def _seed_kernel_cache(target: Path, cache: Path) -> bool:
     """
     from numba.core.caching import _CacheLocator
 
+    from formation_lib import circle, simulate
     from formation_lib.sim import engine
+
+    # the checkout's entries made fresh first: a no-op in a worker that ran the kernel already,
+    # a load when the cache is warm, a compile after an edit of the kernel's sources (a stale
+    # entry copied would be a miss in the installed copy, which the test counts as a failure)
+    simulate(circle(), t_final=0.01)
 
     def folder(root: Path) -> str:
         return _CacheLocator.get_suitable_cache_subpath(str(root / "formation_lib" / "sim"
