@@ -3,8 +3,9 @@
 A refactor of :mod:`formation_lib.sim._kernel` / ``_vkernel`` / the equation modules must keep
 every result bit-identical: this writes a digest per case (and the raw arrays) so that two
 checkouts can be compared, ``--compare A.npz B.npz`` prints the cases that differ and by how
-much. Cases: both kernels x Kanayama / PDC / paper-literal x the four follower readings
-(none: the curve itself; offset, rigid, direct) x dynamics on/off x record "all" / "metrics";
+much. Cases: both kernels x Kanayama / PDC / paper-literal x five references (the curve
+itself, one per robot or "shared" by the batch; the follower readings offset, rigid, direct)
+x dynamics on/off x record "all" / "metrics";
 plus the scalar kernel's sampled-data and noisy cases and a user law (``custom_law``) on both
 kernels. 0.3 s runs of 20 robots (the vectorised kernel forced).
 
@@ -42,15 +43,17 @@ def _cases():
     def ref(reading):
         if reading is None:
             return circle(radius=np.linspace(1.5, 2.5, N))
+        if reading == "shared":  # one curve for the whole batch (the vector kernel's shortcut)
+            return circle(radius=np.full(N, 2.0))
         return FormationReference(circle(), reading=reading)
 
     for kernel in ("scalar", "vector"):
         for law in laws:
-            for reading in (None, "offset", "rigid", "direct"):
+            for reading in (None, "shared", "offset", "rigid", "direct"):
                 for dyn in (True, False):
                     for record in ("all", "metrics"):
                         r = ref(reading)
-                        e = err if reading is None else err[: r.n_robots]
+                        e = err if reading in (None, "shared") else err[: r.n_robots]
                         yield (f"{kernel}-{law}-{reading}-{'dyn' if dyn else 'kin'}-{record}",
                                kernel, r, laws[law](),
                                dict(dynamics=dyn, record=record, initial_error=e,

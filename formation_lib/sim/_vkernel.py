@@ -116,12 +116,12 @@ S = _rows(L.N_STATE)  # the 11 states
 HF = _rows(1)  # follower heading
 CUR, MID, NXT = _rows(L.N_PART), _rows(L.N_PART), _rows(L.N_PART)  # at t, t + dt/2, t + dt
 CV = _rows(8)  # curve: x, y, dx, dy, ddx, ddy, dddx, dddy
-FL = _rows(7)  # formation slot: l, l', l'', cos phi, sin phi, phi', phi''
+FL = _rows(8)  # formation slot: l, l', l'', cos phi, sin phi, phi', phi'' (and a pad row)
 P = _rows(L.ROW)  # the plan row
 OD = _rows(1)  # d for "offset" (point behind the SBC point), 0 for "direct"
 G = _rows(3)  # 3 Kanayama gains
 # stage-1 values of the last step: pose, follower heading, the cos/sin pair of the reference
-# part (theta_r), reference x, y, then the stage outputs in the L.O_* layout
+# part (theta_r), reference x, y (8 consecutive rows), then the stage outputs (L.O_* layout)
 OUT_POSE, OUT_HF, OUT_QC, OUT_QS, OUT_RX, OUT_RY = (_rows(3), _rows(1), _rows(1), _rows(1),
                                                     _rows(1), _rows(1))
 OUT = _rows(L.N_OUT)
@@ -210,34 +210,47 @@ def st_part(a, row, r, q):
 
 
 @jit
-def part_block(a, slot, t, kind, mode, changing):
-    """The reference parts of the block at time t into rows slot..slot+8."""
+def _curve(a, r, t, kind):
+    """The curve of lane r at time t (``kind`` a constant where the lanes are vectorised)."""
     if kind == L.K_CIRCLE:
+        return circle(ld(a, P + 1, r), ld(a, P + 2, r), ld(a, P + 3, r), ld(a, P + 4, r),
+                      ld(a, P + 5, r), t, True)
+    if kind == L.K_LINE:
+        return line(ld(a, P + 1, r), ld(a, P + 2, r), ld(a, P + 3, r), ld(a, P + 4, r), t)
+    return lemniscate(ld(a, P + 1, r), ld(a, P + 2, r), ld(a, P + 3, r), ld(a, P + 4, r), t,
+                      True)
+
+
+@jit
+def part_block(a, slot, t, kind, mode, changing, shared):
+    """The reference parts of the block at time t into rows slot..slot+8. ``shared``: every
+    lane has the same curve (_load_block), computed once (the same expression, so the same
+    floats) and, on the curve itself, its part too."""
+    if shared:
+        cv = _curve(a, 0, t, kind)
+        if mode == L.F_NONE:
+            q = tangent_part(cv)
+            for r in range(LANES):
+                st_part(a, slot, r, q)
+            return
         for r in range(LANES):
-            st_first8(a, CV, r, circle(ld(a, P + 1, r), ld(a, P + 2, r), ld(a, P + 3, r),
-                                       ld(a, P + 4, r), ld(a, P + 5, r), t, True))
+            st_first8(a, CV, r, cv)
+    elif kind == L.K_CIRCLE:
+        for r in range(LANES):
+            st_first8(a, CV, r, _curve(a, r, t, L.K_CIRCLE))
     elif kind == L.K_LINE:
         for r in range(LANES):
-            st_first8(a, CV, r, line(ld(a, P + 1, r), ld(a, P + 2, r), ld(a, P + 3, r),
-                                     ld(a, P + 4, r), t))
+            st_first8(a, CV, r, _curve(a, r, t, L.K_LINE))
     else:
         for r in range(LANES):
-            st_first8(a, CV, r, lemniscate(ld(a, P + 1, r), ld(a, P + 2, r), ld(a, P + 3, r),
-                                           ld(a, P + 4, r), t, True))
+            st_first8(a, CV, r, _curve(a, r, t, L.K_LEMNISCATE))
     if mode == L.F_NONE:
         for r in range(LANES):
             st_part(a, slot, r, tangent_part(ld8(a, CV, r)))
         return
     if changing:
         for r in range(LANES):
-            fl = changing_slot(ld_row(a, r), t, True)
-            st(a, FL, r, fl[0])
-            st(a, FL + 1, r, fl[1])
-            st(a, FL + 2, r, fl[2])
-            st(a, FL + 3, r, fl[3])
-            st(a, FL + 4, r, fl[4])
-            st(a, FL + 5, r, fl[5])
-            st(a, FL + 6, r, fl[6])
+            st_first8(a, FL, r, changing_slot(ld_row(a, r), t, True) + (0.0,))
     if mode == L.F_RIGID:
         for r in range(LANES):
             st_part(a, slot, r, rigid_part(ld8(a, CV, r), ld7(a, FL, r), True))
@@ -252,14 +265,7 @@ def part_block(a, slot, t, kind, mode, changing):
 @jit
 def _store_stage1(a, r, s, hf, cur, ra, o):
     """The stage-1 values, read by the metrics and the recorder on recorded steps."""
-    st(a, OUT_POSE, r, s[0])
-    st(a, OUT_POSE + 1, r, s[1])
-    st(a, OUT_POSE + 2, r, s[2])
-    st(a, OUT_HF, r, hf)
-    st(a, OUT_QC, r, cur[L.Q_C])
-    st(a, OUT_QS, r, cur[L.Q_S])
-    st(a, OUT_RX, r, ra[0])
-    st(a, OUT_RY, r, ra[1])
+    st_first8(a, OUT_POSE, r, (s[0], s[1], s[2], hf, cur[L.Q_C], cur[L.Q_S], ra[0], ra[1]))
     st_first8(a, OUT, r, o)
     st_first8(a, OUT + 8, r, o[8:])
 
@@ -347,33 +353,49 @@ def _max(a, r, col, value):
 
 @jit
 def metrics_block(a, j, steady, frac, floor):
-    """Update the accumulators with sample j (the stage-1 outputs of the last step)."""
+    """Update the accumulators with sample j (the stage-1 outputs of the last step): one lane
+    loop per case, so that no lane loop branches (the cases are constants in _sample)."""
     fj = float(j)
-    for r in range(LANES):
-        o = ld8(a, OUT, r) + ld8(a, OUT + 8, r)
-        pos2, kv, kw, eta = sample_terms(o)
-        ce, se = o[L.O_CE], o[L.O_SE]
-        pos = math.sqrt(pos2)
-        key = _key(ce, se)
-        if j == 0:
-            # the steady maxima start at 0 (key -1: any sample replaces it), as _kernel
-            first = (pos, pos2, 0.0, key, se, ce, -1.0, 0.0, 1.0, max(frac * pos, floor), -1.0,
-                     kw, 0.0, kv, 0.0, eta)
-            st_first8(a, A, r, first)
-            st_first8(a, A + 8, r, first[8:])
-        else:
-            _max(a, r, L.V_POS2, pos2)
-            _angle_max(a, r, key, se, ce, L.V_KEY)
-            _max(a, r, L.V_KW, kw)
-            _max(a, r, L.V_KV, kv)
-            _max(a, r, L.V_ETA, eta)
-        if steady:
-            _max(a, r, L.V_POS2_SS, pos2)
-            _angle_max(a, r, key, se, ce, L.V_KEY_SS)
-            _max(a, r, L.V_KW_SS, kw)
-            _max(a, r, L.V_KV_SS, kv)
-        st(a, A + L.V_LAST_OUT, r,
-           fj if pos > ld(a, A + L.V_BAND, r) else ld(a, A + L.V_LAST_OUT, r))
+    if j == 0 and steady:
+        for r in range(LANES):
+            _sample(a, r, fj, frac, floor, True, True)
+    elif j == 0:
+        for r in range(LANES):
+            _sample(a, r, fj, frac, floor, True, False)
+    elif steady:
+        for r in range(LANES):
+            _sample(a, r, fj, frac, floor, False, True)
+    else:
+        for r in range(LANES):
+            _sample(a, r, fj, frac, floor, False, False)
+
+
+@jit
+def _sample(a, r, fj, frac, floor, first, steady):
+    o = ld8(a, OUT, r) + ld8(a, OUT + 8, r)
+    pos2, kv, kw, eta = sample_terms(o)
+    ce, se = o[L.O_CE], o[L.O_SE]
+    pos = math.sqrt(pos2)
+    key = _key(ce, se)
+    if first:
+        # the steady maxima start at 0 (key -1: any sample replaces it), as _kernel
+        v = (pos, pos2, 0.0, key, se, ce, -1.0, 0.0, 1.0, max(frac * pos, floor), -1.0, kw,
+             0.0, kv, 0.0, eta)
+        st_first8(a, A, r, v)
+        st_first8(a, A + 8, r, v[8:])
+    else:
+        _max(a, r, L.V_POS2, pos2)
+        _angle_max(a, r, key, se, ce, L.V_KEY)
+        _max(a, r, L.V_KW, kw)
+        _max(a, r, L.V_KV, kv)
+        _max(a, r, L.V_ETA, eta)
+    if steady:
+        _max(a, r, L.V_POS2_SS, pos2)
+        _angle_max(a, r, key, se, ce, L.V_KEY_SS)
+        _max(a, r, L.V_KW_SS, kw)
+        _max(a, r, L.V_KV_SS, kv)
+    st(a, A + L.V_LAST_OUT, r,
+       fj if pos > ld(a, A + L.V_BAND, r) else ld(a, A + L.V_LAST_OUT, r))
 
 
 # --- recorded channels (a scalar loop on recorded steps only) --------------------------------
@@ -440,6 +462,11 @@ def _load_block(a, b0, nb, state, heading, rows, gains, acc, metrics):
         if metrics:
             for q in range(L.N_VACC):
                 st(a, A + q, r, acc[src, q])
+    shared = True  # the same curve in every lane (part_block)
+    for r in range(1, nb):
+        for q in range(L.R_CURVE + 5):
+            shared = shared and rows[b0 + r, q] == rows[b0, q]
+    return shared
 
 
 @jit
@@ -484,14 +511,14 @@ def kernel(ints, floats, state, heading, rows, gains, rules, premises, acc, gid,
         recording = recording or want[q]
     for b0 in range(ints[L.I_R0], ints[L.I_R1], LANES):
         nb = min(LANES, ints[L.I_R1] - b0)
-        _load_block(a, b0, nb, state, heading, rows, gains, acc, metrics)
+        shared = _load_block(a, b0, nb, state, heading, rows, gains, acc, metrics)
         skip = True
         for r in range(nb):
             if status[b0 + r, L.ST_CODE] == L.S_OK:
                 skip = False
         if skip:
             continue
-        part_block(a, CUR, i0 * dt, kind, mode, changing)
+        part_block(a, CUR, i0 * dt, kind, mode, changing, shared)
         countdown = (every - i0 % every) % every
         j = (i0 + every - 1) // every
         i = i0
@@ -504,8 +531,8 @@ def kernel(ints, floats, state, heading, rows, gains, rules, premises, acc, gid,
             if last:
                 j = n_steps // every
                 _copy_rows(a, KEEP, S, L.N_STATE + 1)
-            part_block(a, MID, i * dt + 0.5 * dt, kind, mode, changing)
-            part_block(a, NXT, (i + 1) * dt, kind, mode, changing)
+            part_block(a, MID, i * dt + 0.5 * dt, kind, mode, changing, shared)
+            part_block(a, NXT, (i + 1) * dt, kind, mode, changing, shared)
             if fuzzy is None:
                 step_block(a, dt, moving, 0, pl, md, pd, limit, dyn, z, i * dt)
             else:

@@ -117,9 +117,6 @@ from formation_lib._compiled import (
 from formation_lib.sim import _layout as L
 from formation_lib.sim.result import METRIC_KEYS
 
-# the metric columns handed back (simulate's accumulator), in METRIC_KEYS order
-_N_ACC = L.N_METRICS
-
 __all__ = ["CompiledPlan", "Unsupported", "plan", "run", "warm_up", "KERNEL_CHANNELS",
            "METRIC_KEYS"]
 
