@@ -1,7 +1,8 @@
 """The sampled-data loop for the compiled kernels (private): simulate's ``control_period``,
 ``ClosedLoop.sample`` and ``held_derivative``: the digital controller at the sampling
 instants, the plant under the held outputs between them, the follower heading's own RK4
-step. Part of the kernels' equations (:mod:`formation_lib.sim._equations` lists them all).
+step, the outputs recorded between samples (``simulate._held_outputs``). Part of the
+kernels' equations (:mod:`formation_lib.sim._equations` lists them all).
 """
 
 import math
@@ -25,10 +26,13 @@ from formation_lib.sim._layout import (
     ETA_R,
     INT_L,
     INT_R,
+    O_SAT,
     O_TL,
     O_TR,
     O_UL,
     O_UR,
+    O_VD,
+    O_WD,
     P_IL,
     P_R,
     REF_L,
@@ -115,3 +119,13 @@ def heading_step(hf, cur, mid, nxt, dt, moving, od, d):
     h3 = heading_part(mid, hf + half * h2, moving, od, d, False)[5]
     h4 = heading_part(nxt, hf + dt * h3, moving, od, d, False)[5]
     return hf + dt / 6.0 * (h1 + 2.0 * h2 + 2.0 * h3 + h4), ra
+
+
+@jit
+def observed(s, ra, need_angle, held, dyn):
+    """The recorded outputs between samples (``simulate._held_outputs``): the true posture
+    error, reference speeds and wheel speeds, the held command, references and torque."""
+    ex, ey, eth, ce, se, _, _ = posture_error(s, ra, need_angle, False)
+    er, el = (s[ETA_R], s[ETA_L]) if dyn else (held[O_UR], held[O_UL])
+    return (ex, ey, eth, ce, se, ra[4], ra[5], held[O_VD], held[O_WD], held[O_UR],
+            held[O_UL], er, el, held[O_TR], held[O_TL], held[O_SAT])

@@ -1,5 +1,6 @@
 """What both compiled kernels do around the equations (private): unpack a run's grouped
-arguments, record a sample, compute its metric terms, test the state's health.
+arguments, record a sample, compute its metric terms, test the state's health and the
+envelope (issue 10).
 
 Part of the kernels' equations (:mod:`formation_lib.sim._equations` lists them all).
 """
@@ -104,3 +105,18 @@ def fail_code(s):
         if not math.isfinite(s[q]):
             return q
     return 0
+
+
+@jit
+def out_of_envelope(s, ex, ey, dyn, wheel_bound, error_bound2):
+    """Issue 10 (envelope): (status code, component): S_OK inside the physical envelope,
+    S_WHEEL with the wheel's state index for a wheel speed past ``wheel_bound`` (with
+    dynamics), S_ERROR for ``e_x^2 + e_y^2`` past ``error_bound2`` (sim.envelope)."""
+    if dyn:
+        if abs(s[L.ETA_R]) > wheel_bound:
+            return L.S_WHEEL, L.ETA_R
+        if abs(s[L.ETA_L]) > wheel_bound:
+            return L.S_WHEEL, L.ETA_L
+    if ex * ex + ey * ey > error_bound2:
+        return L.S_ERROR, 0
+    return L.S_OK, 0

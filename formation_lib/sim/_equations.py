@@ -19,7 +19,7 @@ cache digest, ``engine.shared_source_digest``, hashes every one of them):
 * :mod:`~formation_lib.sim._eq_laws`: posture error, Kanayama, the fuzzy laws, the dispatch;
 * this module: wheel references, limiter, computed torque, plant, the stage, RK4, the noise;
 * :mod:`~formation_lib.sim._eq_sampled`: the sampled-data loop (zero-order hold);
-* :mod:`~formation_lib.sim._eq_samples`: a sample's metric terms and recording.
+* :mod:`~formation_lib.sim._eq_samples`: a sample's metric terms and recording, the envelope.
 
 ``poly``: the functions that need a sine or a cosine take this flag (:mod:`._eq_trig`); True
 also selects ``sqrt(a^2 + b^2)`` for ``hypot`` and the branch-free forms. Kept at module level

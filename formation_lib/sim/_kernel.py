@@ -18,8 +18,15 @@ from formation_lib.sim import _layout as L
 from formation_lib.sim._eq_laws import posture_error
 from formation_lib.sim._eq_memory import load, store
 from formation_lib.sim._eq_reference import heading_part, reference_part
-from formation_lib.sim._eq_sampled import heading_step, held_step, sample_control
-from formation_lib.sim._eq_samples import channel_views, fail_code, params, record, sample_terms
+from formation_lib.sim._eq_sampled import heading_step, held_step, observed, sample_control
+from formation_lib.sim._eq_samples import (
+    channel_views,
+    fail_code,
+    out_of_envelope,
+    params,
+    record,
+    sample_terms,
+)
 from formation_lib.sim._eq_trig import wrap
 from formation_lib.sim._equations import draw, rk4_step, stage, wheel_noise
 
@@ -109,21 +116,6 @@ def sample(j, r, n, s, hf, tp, ra, o, moving, recording):
     record(j, r, n, s, th_r, ra, o, ch, want)
     if want[L.N_CHANNELS]:
         accumulate(ch[L.N_CHANNELS], r, j, j_steady, frac, floor, o)
-
-
-@jit
-def out_of_envelope(s, ex, ey, dyn, wheel_bound, error_bound2):
-    """Issue 10 (envelope): (status code, component): S_OK inside the physical envelope,
-    S_WHEEL with the wheel's state index for a wheel speed past ``wheel_bound`` (with
-    dynamics), S_ERROR for ``e_x^2 + e_y^2`` past ``error_bound2`` (sim.envelope)."""
-    if dyn:
-        if abs(s[L.ETA_R]) > wheel_bound:
-            return L.S_WHEEL, L.ETA_R
-        if abs(s[L.ETA_L]) > wheel_bound:
-            return L.S_WHEEL, L.ETA_L
-    if ex * ex + ey * ey > error_bound2:
-        return L.S_ERROR, 0
-    return L.S_OK, 0
 
 
 @jit
@@ -292,7 +284,7 @@ def robot_sampled(r, state, heading, rows, gains, status, c, per, sampling, key,
                 break
             s = s_next
         if rec:
-            sample(j, r, n, s, hf, tp, ra, _observed(s, ra, want_eth, held, dyn), moving, recording)
+            sample(j, r, n, s, hf, tp, ra, observed(s, ra, want_eth, held, dyn), moving, recording)
             j += 1
         s = held_step(s, held, dt, pl, dyn)
         hf, tp = hf1, tb
@@ -311,19 +303,9 @@ def robot_sampled(r, state, heading, rows, gains, status, c, per, sampling, key,
                 _, held = sample_control(s, ra, kind != 0, kind, g, z, md, pd, limit, clip,
                                          dyn, nz, period, te_ts, tr_ts, n_steps * dt)
             if n_steps % every == 0:
-                sample(n_steps // every, r, n, s, hf, tp, ra, _observed(s, ra, True, held, dyn),
+                sample(n_steps // every, r, n, s, hf, tp, ra, observed(s, ra, True, held, dyn),
                        moving, recording)
     _keep(state, heading, r, s, hf)
-
-
-@jit
-def _observed(s, ra, need_angle, held, dyn):
-    """The recorded outputs between samples (``simulate._held_outputs``): the true posture
-    error, reference speeds and wheel speeds, the held command, references and torque."""
-    ex, ey, eth, ce, se, _, _ = posture_error(s, ra, need_angle, False)
-    er, el = (s[L.ETA_R], s[L.ETA_L]) if dyn else (held[L.O_UR], held[L.O_UL])
-    return (ex, ey, eth, ce, se, ra[4], ra[5], held[L.O_VD], held[L.O_WD], held[L.O_UR],
-            held[L.O_UL], er, el, held[L.O_TR], held[L.O_TL], held[L.O_SAT])
 
 
 @jit

@@ -31,15 +31,17 @@ Why this design
   kind, formation reading, constant or changing formation): :func:`run` sorts the batch into
   such groups, so the kind branches are taken once per block-step, not per lane, and no lane
   computes a path it does not use. References are evaluated once per distinct stage time
-  (``t + dt/2`` and ``t + dt``, the latter kept for the next step), as in the scalar kernel.
+  (``t + dt/2`` and ``t + dt``, the latter kept for the next step), as in the scalar kernel,
+  and a curve all lanes share once per block (5 % of Kanayama's time on a shared circle).
 * **Bit-identical in any thread count.** Every robot's arithmetic is the same in every lane and
   block (no reductions across lanes, no fast-math, no FMA contraction: numba leaves
   ``fp-contract`` off), and a partial block is padded with copies of a real robot, so results
   do not depend on the blocks the threads take nor on the lane a robot sits in.
 * **Recording.** ``record="metrics"`` updates the accumulators in a vectorised loop on every
-  recorded step; recorded channels (``record="all"`` or a subset) are stored from the stage-1
-  outputs by a scalar loop on recorded steps only (``atan2`` for the angles, the stores are
-  strided), so traces cost what their memory traffic costs, and the step itself stays packed.
+  recorded step, one loop per case (first sample or not, steady or not; branches inside the
+  loop cost 20 % of Kanayama's time); recorded channels (``record="all"`` or a subset) are
+  stored from the stage-1 outputs by a scalar loop on recorded steps only (``atan2`` for the
+  angles, the stores are strided), so traces cost what their memory traffic costs.
 * **LLVM options, set once and scoped.** :func:`compiled` compiles the kernel (or loads it
   from numba's disk cache) once per process, with two options set through
   ``llvmlite.binding.set_option`` for the duration of that compile only and restored
