@@ -5,7 +5,7 @@ the object for its compiled form, ``obj.compiled_form(...)``, and runs the numpy
 the object has none (the method is missing or returns ``None``). Adding a built-in curve
 touches its own module (``closed_form``), :data:`CURVE_KIND`, the equations
 (:mod:`formation_lib.sim._equations`: its function and its branch in ``curve``) and the
-vectorised kernel (its lane loop in ``_vkernel.part_block``, its angle range in
+vectorised kernel (its branch in ``_vkernel._curve`` and ``part_block``, its angle range in
 ``_vkernel.angle_bound``); a built-in law its module, :data:`CONTROLLER_KIND` and
 ``_eq_laws.law``; never the dispatcher. A user's own law or curve
 (:func:`formation_lib.custom_law`, :func:`formation_lib.custom_curve`) touches nothing here:

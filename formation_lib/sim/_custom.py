@@ -3,7 +3,7 @@
 :func:`formation_lib.custom_law` and :func:`formation_lib.custom_curve` hand the engine plain
 Python functions. This module compiles them with numba and builds a *copy* of each kernel in
 which the law dispatch (``_eq_laws.law``) or the curve (``_eq_reference.curve`` in the scalar
-kernel, the non-circle, non-line branch of ``_vkernel.part_block`` in the vectorised one) is
+kernel, the non-circle, non-line branch of ``_vkernel._curve`` in the vectorised one) is
 replaced by a call of the user function, so that LLVM inlines it exactly as it inlines the
 built-in laws: no call through a pointer, and in the vectorised kernel the user function is
 part of the lane loop that LLVM widens.
