@@ -30,7 +30,9 @@ def _options(fuzzy: bool = False) -> dict[str, tuple[str, str]]:
       AVX2, 8 (two ymm) for Kanayama's specialisation and 4 (one ymm) for the fuzzy laws'.
       Measured on an AVX2 Zen 3 (thread CPU time, same run, ``benchmarks/bench_versions.py``):
       at 8 the fuzzy laws spilled more and PDC ran 7 % slower; a user law re-implementing
-      Kanayama ran 121 ns per robot-step at 8 against 145 at 4, Kanayama 82 against 84.
+      Kanayama ran 121 ns per robot-step at 8 against 145 at 4, Kanayama 82 against 84. Once
+      the metrics were lane loops, PDC ran 4 % faster at 8 but paper-literal 17 % slower
+      (``benchmarks/results.md``); the two share this specialisation, hence one width.
       Restored to 0 (LLVM's default: the cost model chooses).
     * ``-memory-check-merge-threshold=100000``: the loop-access analysis gives up on a loop
       whose loads it cannot group in that many comparisons (LLVM's default 100), and then the
