@@ -41,6 +41,12 @@ class Mutation:
     env: dict = field(default_factory=dict)
 
 
+# lmi.LmiProblem.solve stops after the first solver's answer; removed, it tries the fallback
+# after any answer (two mutations: each test must catch it alone)
+_FALLBACK_BREAK = ("            if status not in FALLBACK_STATUSES:\n"
+                   "                break  # an answer, if not an accurate one: the fallback "
+                   "never improved one\n")
+
 MUTATIONS = [
     Mutation("summary-verdicts", "test_scenarios.py test_sweep_summary asserted nothing",
              "tests/test_scenarios.py",
@@ -189,16 +195,12 @@ MUTATIONS = [
     Mutation("scs-after-any-answer", "the SCS fallback ran after CLARABEL's optimal_inaccurate "
              "and infeasible answers (24-94 s, 5-6 s each) and never turned one into optimal",
              "formation_lib/control/lmi.py",
-             "            if status not in FALLBACK_STATUSES:\n"
-             "                break  # an answer, if not an accurate one: the fallback never "
-             "improved one\n", "",
+             _FALLBACK_BREAK, "",
              ("tests/test_lmi.py::test_no_fallback_after_an_inaccurate_answer",)),
     Mutation("scs-after-infeasible", "the SCS fallback ran after CLARABEL's infeasibility "
              "certificate (5-6 s on the literal reading's problem) and always agreed",
              "formation_lib/control/lmi.py",
-             "            if status not in FALLBACK_STATUSES:\n"
-             "                break  # an answer, if not an accurate one: the fallback never "
-             "improved one\n", "",
+             _FALLBACK_BREAK, "",
              ("tests/test_lmi.py::test_no_fallback_after_infeasible",)),
     Mutation("no-scs-when-clarabel-gives-no-answer", "the fallback is still tried when the "
              "first solver gives no answer", "formation_lib/control/lmi.py",

@@ -57,7 +57,9 @@ def repository_state():
 # order to whichever worker asks next, so the longest units go first: a long unit started last
 # would be the tail that the other worker waits for. FIRST: every unit measured at 3 s or more
 # (idle machine, `make test` of 4a644f1 with --durations=0; the nbval cells split by notebook
-# from a run with per-worker time stamps), longest first
+# from a run with per-worker time stamps; re-measured at e9e9f91 for the units the last
+# change moved: test_batch_faults 44 s, test_notebooks 30 s, test_architecture 3 s, test_animation
+# under 3 s), longest first
 # (longest-processing-time order); then every other unit with a notebook or slow test; then the
 # rest, each under ~3 s, in file order. The small units at the end are what evens out the two
 # workers: replayed through xdist's rule (a worker is sent its next unit when at most 2 of its
@@ -70,17 +72,17 @@ def repository_state():
 # a parametrised id, not as a group (``LoadGroupScheduling._split_scope`` compares the positions
 # of "@" and "]"), so each of those tests is a unit by itself, which is what they need here: the
 # name still places them in FIRST. Re-rank after a change that moves a unit by ~5 s or more.
-FIRST = ("tests/test_notebooks.py", "tests/test_batch_faults.py", "nbval:larger_formations",
+FIRST = ("tests/test_batch_faults.py", "tests/test_notebooks.py", "nbval:larger_formations",
          "scenarios[kanayama-lmi]", "tests/test_studies.py", "tests/test_portability.py",
-         "nbval:paper_calibration", "tests/test_architecture.py", "tests/test_scenarios.py",
+         "nbval:paper_calibration", "tests/test_scenarios.py",
          "tests/test_engine.py", "tests/test_bad_inputs.py", "tests/test_stored_designs.py",
          "tests/test_vkernel.py", "nbval:single_robot", "nbval:basins", "tests/test_sweep.py",
          "tests/test_pdc.py", "run_command[pdc_design]", "nbval:explore",
          "tests/test_env_stamp.py", "tests/test_literal_certificate.py",
          "tests/test_run_command.py", "tests/test_certification.py", "nbval:paper_like",
          "tests/test_formation.py", "tests/test_dynamics_derivation.py", "nbval:robustness",
-         "tests/test_simulate.py", "run_command[robustness]", "nbval:pdc_design",
-         "tests/test_fuzzy_walk.py", "tests/test_animation.py")
+         "tests/test_simulate.py", "run_command[robustness]", "tests/test_architecture.py",
+         "nbval:pdc_design", "tests/test_fuzzy_walk.py")
 
 
 def _group(item) -> str:
@@ -175,10 +177,11 @@ def _kernels_without_agg() -> None:
     nbval_kernel.start_new_kernel = start_new_kernel  # RunningKernel looks it up here
 
 
-# - one kernel per worker for all its notebooks (fast4): a new kernel costs ~3 s of CPU before
-#   a notebook's first cell (interpreter, ipykernel, then the library, matplotlib and numba's
-#   cached kernels, imported by nearly every notebook). Between notebooks the kernel gets what a
-#   new one would have: a new session (user namespace, history and execution count cleared),
+# - one kernel per worker for all its notebooks (fast4): a new kernel costs ~5 s of CPU before
+#   a notebook's first cell does its own work (interpreter, ipykernel, then the library,
+#   matplotlib and numba's cached kernels, imported by nearly every notebook; nbval over the 9
+#   notebooks on 2 workers, measured: 148.8 -> 108.6 CPU s). Between notebooks the kernel gets
+#   what a new one would have: a new session (user namespace, history and execution count cleared),
 #   every figure closed, the rcParams and warning filters of the fresh kernel restored (which
 #   also forgets the warnings already shown, so a warning a notebook prints is printed again),
 #   and the notebook's folder as working folder. Imported modules stay (the library keeps no

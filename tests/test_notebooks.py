@@ -25,6 +25,7 @@ pm = pytest.importorskip("papermill")
 
 pytestmark = pytest.mark.notebook
 
+
 def _figures_snapshot() -> dict[str, int]:
     figures = ROOT / "figures"
     return {str(p): p.stat().st_mtime_ns for p in figures.rglob("*") if p.is_file()}

@@ -81,7 +81,7 @@ Why this design
   polynomial sincos (fdlibm's, <= 1 ulp) and the limiter and metric maxima as selects, is
   compiled by LLVM's loop vectoriser to packed AVX2/AVX-512 code, 8 robots per instruction;
   ``benchmarks/bench_vector.py`` measures both kernels in one run (5-6x fewer ns per
-  robot-step with AVX-512, 3.5x with AVX2; ``benchmarks/results.md``). Its design, the LLVM
+  robot-step with AVX-512, 3.2-3.4x with AVX2; ``benchmarks/results.md``). Its design, the LLVM
   options it sets for its own compile only, and what it leaves to the scalar kernel are in that
   module's docstring. No other engine in the lock does better here: without
   JAX/XLA the candidates are numba's ``parallel=True``/``prange`` (threads, not vectors) and
